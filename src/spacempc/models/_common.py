@@ -1,0 +1,76 @@
+"""Pieces shared by the model builders: the paper's cost (SPEC §4) and argument checks."""
+
+from __future__ import annotations
+
+import math
+
+import sympy as sp
+
+from ..ocp import OCP
+
+
+def vector(name: str, value, n: int, *, positive: bool = False, nonneg: bool = False) -> list[float]:
+    """Check a length-``n`` sequence of finite numbers; clear errors name the argument."""
+    try:
+        vals = [float(v) for v in value]
+    except TypeError:
+        raise TypeError(f"{name}: expected a sequence of {n} numbers, got {value!r}") from None
+    except ValueError:
+        raise ValueError(f"{name}: expected numbers, got {value!r}") from None
+    if len(vals) != n:
+        raise ValueError(f"{name}: expected {n} values, got {len(vals)}: {list(value)!r}")
+    for v in vals:
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: expected finite values, got {list(value)!r}")
+        if positive and v <= 0:
+            raise ValueError(f"{name}: expected values > 0, got {list(value)!r}")
+        if nonneg and v < 0:
+            raise ValueError(f"{name}: expected values >= 0, got {list(value)!r}")
+    return vals
+
+
+def scalar(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
+    (v,) = vector(name, [value] if not isinstance(value, (list, tuple)) else value, 1, positive=positive, nonneg=nonneg)
+    return v
+
+
+def bounded_thrusters(ocp: OCP, u_min, u_max, units="N") -> tuple[list[sp.Symbol], list[sp.Symbol]]:
+    """Declare inputs ``u1..un`` with boxes ``[u_min_i, u_max_i]``; returns (inputs, dummies)."""
+    n = len(u_min)
+    lo = vector("u_min", u_min, n)
+    hi = vector("u_max", u_max, n)
+    for i, (a, b) in enumerate(zip(lo, hi)):
+        if not a < b:
+            raise ValueError(f"u_min/u_max: expected u_min[{i}] < u_max[{i}], got {a} and {b} N")
+    us = ocp.inputs(" ".join(f"u{i + 1}" for i in range(n)), units=" ".join([units] * n))
+    vs = [ocp.bound_input(u, a, b) for u, a, b in zip(us, lo, hi)]
+    return list(us), vs
+
+
+def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=0) -> None:
+    """Set ``L`` and ``phi`` of SPEC §4 with every weight and the target as parameters:
+
+    L = 1/2 [ (x - x_f)' Q (x - x_f) + sum r_i u_i^2 + sum r_{d,i} v_i^2 + g1 sum v_i + extra ]
+    phi = 1/2 (x - x_f)' S_f (x - x_f)
+    """
+    nx, nu = len(xs), len(us)
+    Qv = vector("Q", Q, nx, nonneg=True)
+    Rv = vector("R", R, nu, nonneg=True)
+    Dv = vector("r_dummy", r_dummy, nu, nonneg=True)
+    Sv = vector("S_f", [0.0] * nx if S_f is None else S_f, nx, nonneg=True)
+    xf = vector("x_target", x_target, nx)
+    g = scalar("g1", g1)
+    units = ocp.state_units
+    q = [ocp.param(f"q{i + 1}", Qv[i], units=f"1/({units[i]})^2") for i in range(nx)]
+    sf = [ocp.param(f"sf{i + 1}", Sv[i], units=f"1/({units[i]})^2") for i in range(nx)]
+    xt = [ocp.param(f"xf{i + 1}", xf[i], units=units[i]) for i in range(nx)]
+    r = [ocp.param(f"r{i + 1}", Rv[i], units="1/N^2") for i in range(nu)]
+    rd = [ocp.param(f"r{nu + i + 1}", Dv[i], units="1/N^2") for i in range(nu)]
+    g1s = ocp.param("g1", g, units="1/N")
+    e = [xi - ti for xi, ti in zip(xs, xt)]
+    L = sum(qi * ei**2 for qi, ei in zip(q, e))
+    L += sum(ri * ui**2 for ri, ui in zip(r, us))
+    L += sum(ri * vi**2 for ri, vi in zip(rd, vs))
+    L += g1s * sum(vs)
+    ocp.stage_cost = sp.Rational(1, 2) * (L + extra)
+    ocp.terminal_cost = sp.Rational(1, 2) * sum(si * ei**2 for si, ei in zip(sf, e))

@@ -1,0 +1,110 @@
+"""Scenario 2 model: bodies on a line joined by spring–damper links (SPEC §2.2, eq. 6–11)."""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..ocp import OCP
+from ._common import bounded_thrusters, paper_cost, scalar, vector
+
+__all__ = ["flexible_chain"]
+
+
+def flexible_chain(
+    masses_kg=(90.0, 400.0, 90.0),
+    stiffness=(10.0, 10.0),
+    damping=(1000.0, 1000.0),
+    rest_length_m: float = 1.5,
+    Q=(4e3, 1e5, 4e3, 1e5, 4e3, 1e5),
+    R=(1.0, 1.0),
+    r_dummy=(0.0, 0.0),
+    g1: float = 10.0,
+    w_gap: float = 200.0,
+    gap_m: float = 1.5,
+    u_min=(0.0, -50.0),
+    u_max=(50.0, 0.0),
+    x_target=(26.5, 0.0, 25.0, 0.0, 23.5, 0.0),
+    S_f=None,
+    thruster_bodies=(0, -1),
+    name: str = "chain",
+) -> OCP:
+    """A chain of ``n`` bodies on a line, body ``i+1`` behind body ``i`` by the rest length.
+
+    States ``x_{2i+1}`` (position, m) and ``x_{2i+2}`` (velocity, m/s) of body ``i``. Link ``i``
+    joins bodies ``i`` and ``i+1`` with force on body ``i``
+
+        s_i = k_i (pos_{i+1} - pos_i + l) + c_i (vel_{i+1} - vel_i)
+
+    and ``-s_i`` on body ``i+1``; with three bodies this is exactly eq. 6–11 (plus the rest
+    length ``l`` of SPEC §7c). Thruster ``j`` pushes body ``thruster_bodies[j]``.
+
+    Parameters
+    ----------
+    masses_kg : (n,) masses, kg (paper: servicer 90, passive body 400, servicer 90).
+    stiffness : (n-1,) link stiffness ``k``, N/m (paper: 10).
+    damping : (n-1,) link damping ``c``, N s/m (paper: 1000).
+    rest_length_m : float
+        Natural length ``l`` of each link, m (SPEC §7c: 1.5).
+    Q : (2n,) state weights; R, r_dummy : (nthr,) input and dummy weights; g1 : float.
+    w_gap : float
+        Weight on ``(pos_i - pos_{i+1} - gap_m)^2`` for every link (paper: 200).
+    gap_m : float
+        Desired gap between neighbours, m (paper: 1.5).
+    u_min, u_max : (nthr,) thrust boxes, N.
+    x_target : (2n,) target state.
+    S_f : (2n,) terminal weights or None (phi = 0).
+    thruster_bodies : sequence of int
+        Body pushed by each thruster (default: first and last).
+
+    Masses ``m1..mn``, ``k1..``, ``c1..``, ``l``, ``w_gap``, ``gap``, the weights and the target
+    are OCP parameters (changeable without recompiling).
+
+    Examples
+    --------
+    >>> ocp = flexible_chain()
+    >>> ocp.nx, ocp.nu, ocp.param_names[:3]
+    (6, 2, ['m1', 'm2', 'm3'])
+    """
+    n = len(masses_kg)
+    if n < 2:
+        raise ValueError(f"masses_kg: expected at least 2 bodies, got {n}")
+    mv = vector("masses_kg", masses_kg, n, positive=True)
+    kv = vector("stiffness", stiffness, n - 1, nonneg=True)
+    cv = vector("damping", damping, n - 1, nonneg=True)
+    l_val = scalar("rest_length_m", rest_length_m, nonneg=True)
+    wg = scalar("w_gap", w_gap, nonneg=True)
+    gp = scalar("gap_m", gap_m, nonneg=True)
+    bodies = [int(b) for b in thruster_bodies]
+    bodies = [b + n if b < 0 else b for b in bodies]
+    if any(not 0 <= b < n for b in bodies):
+        raise ValueError(f"thruster_bodies: expected body indices in [0, {n}), got {list(thruster_bodies)}")
+    if len(bodies) != len(u_min) or len(bodies) != len(u_max):
+        raise ValueError(
+            f"thruster_bodies/u_min/u_max: expected one box per thruster ({len(bodies)}), got {len(u_min)} and {len(u_max)}"
+        )
+
+    ocp = OCP(name)
+    xs = ocp.states(" ".join(f"x{i + 1}" for i in range(2 * n)), units=" ".join(["m", "m/s"] * n))
+    pos, vel = xs[0::2], xs[1::2]
+    us, vs = bounded_thrusters(ocp, u_min, u_max)
+    m = [ocp.param(f"m{i + 1}", mv[i], units="kg") for i in range(n)]
+    k = [ocp.param(f"k{i + 1}", kv[i], units="N/m") for i in range(n - 1)]
+    c = [ocp.param(f"c{i + 1}", cv[i], units="N*s/m") for i in range(n - 1)]
+    lr = ocp.param("l", l_val, units="m")
+    force = [sp.Integer(0)] * n
+    for i in range(n - 1):
+        s = k[i] * (pos[i + 1] - pos[i] + lr) + c[i] * (vel[i + 1] - vel[i])
+        force[i] += s
+        force[i + 1] -= s
+    for u, b in zip(us, bodies):
+        force[b] += u
+    dyn = []
+    for i in range(n):
+        dyn += [vel[i], force[i] / m[i]]
+    ocp.dynamics = dyn
+    wgs = ocp.param("w_gap", wg, units="1/m^2")
+    gps = ocp.param("gap", gp, units="m")
+    gap_cost = sum(wgs * (pos[i] - pos[i + 1] - gps) ** 2 for i in range(n - 1))
+    paper_cost(ocp, list(xs), us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f, extra=gap_cost)
+    ocp.validate()
+    return ocp

@@ -1,0 +1,55 @@
+"""Scenario 1 model: a rigid body pushed directly by two ON-OFF thrusters (SPEC §2.1, eq. 2–3)."""
+
+from __future__ import annotations
+
+from ..ocp import OCP
+from ._common import bounded_thrusters, paper_cost, scalar
+
+__all__ = ["rigid_body"]
+
+
+def rigid_body(
+    mass_kg: float = 90.0,
+    Q=(900.0, 5e3),
+    R=(1.0, 1.0),
+    r_dummy=(0.0, 0.0),
+    g1: float = 1.0,
+    u_min=(0.0, -50.0),
+    u_max=(50.0, 0.0),
+    x_target=(25.0, 0.0),
+    S_f=None,
+    name: str = "rigid",
+) -> OCP:
+    """The servicers rigidly attached to the passive body: ``x1' = x2, x2' = (u1 + u2) / m``.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Mass of the stack ``m``, kg (paper: 90).
+    Q : (2,) weights on (position error, m^-2; velocity error, (m/s)^-2).
+    R : (2,) weights ``r1, r2`` on the thrust commands, N^-2.
+    r_dummy : (2,) weights ``r3, r4`` on the dummy inputs, N^-2 (paper: 0).
+    g1 : float
+        Linear dummy-input weight of SPEC §4 (paper: 1), N^-1.
+    u_min, u_max : (2,) thrust boxes, N (paper: u1 in [0, 50], u2 in [-50, 0]).
+    x_target : (2,) target state (25 m, 0 m/s).
+    S_f : (2,) terminal weights, or None for phi = 0 (paper).
+
+    Every weight, the mass and the target are parameters of the OCP (``m``, ``q1, q2``,
+    ``r1..r4``, ``g1``, ``xf1, xf2``, ``sf1, sf2``): change them without recompiling.
+
+    Examples
+    --------
+    >>> ocp = rigid_body()
+    >>> ocp.state_names, ocp.input_names, ocp.nuc
+    (['x1', 'x2'], ['u1', 'u2'], 6)
+    """
+    m_val = scalar("mass_kg", mass_kg, positive=True)
+    ocp = OCP(name)
+    x1, x2 = ocp.states("x1 x2", units="m m/s")
+    us, vs = bounded_thrusters(ocp, u_min, u_max)
+    m = ocp.param("m", m_val, units="kg")
+    ocp.dynamics = [x2, sum(us) / m]
+    paper_cost(ocp, [x1, x2], us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f)
+    ocp.validate()
+    return ocp

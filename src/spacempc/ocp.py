@@ -1,0 +1,375 @@
+"""Symbolic optimal control problem: declared once, in SymPy.
+
+An :class:`OCP` holds what the paper writes down (SPEC §4): states ``x``, inputs ``u``,
+parameters ``p`` with default values and units, dynamics ``x' = f(x, u, p)``, stage cost ``L``,
+terminal cost ``phi``, equality constraints ``C(x, u, p) = 0`` and input boxes, which are turned
+into the dummy-input form ``(u - ubar)^2 - r^2 + v^2 = 0`` automatically.
+
+Nothing numeric happens here: :func:`spacempc.codegen.compile_ocp` derives the Hamiltonian and
+its gradients from this description and compiles them.
+
+Examples
+--------
+>>> import spacempc as smp
+>>> ocp = smp.OCP("double_integrator")
+>>> x1, x2 = ocp.states("x1 x2", units="m m/s")
+>>> (u1,) = ocp.inputs("u1", units="N")
+>>> m = ocp.param("m", 1.0, units="kg")
+>>> ocp.dynamics = [x2, u1 / m]
+>>> v1 = ocp.bound_input(u1, -1.0, 1.0)
+>>> ocp.stage_cost = (x1**2 + x2**2 + u1**2 + 0.01 * v1**2) / 2 - 0.01 * v1
+>>> ocp.validate()
+>>> ocp.nx, ocp.nu, ocp.nv, ocp.nc, ocp.nuc
+(2, 1, 1, 1, 3)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+__all__ = ["OCP", "InputBound"]
+
+
+@dataclass(frozen=True)
+class InputBound:
+    """One input box ``lower <= u <= upper`` in dummy-input form (SPEC §4).
+
+    The constraint is ``(u - ubar)^2 - (upper - ubar)^2 + v^2 = 0`` with ``ubar`` the box
+    centre, ``v`` the dummy input and ``mu`` its multiplier.
+    """
+
+    u: sp.Symbol
+    lower: float
+    upper: float
+    v: sp.Symbol
+    mu: sp.Symbol
+    dummy_weight: float
+
+    @property
+    def centre(self) -> float:
+        return 0.5 * (self.upper + self.lower)
+
+    @property
+    def half_width(self) -> float:
+        return 0.5 * (self.upper - self.lower)
+
+    def expr(self) -> sp.Expr:
+        """The equality ``C_i(u, v) = 0`` for this box."""
+        ubar = sp.Float(self.centre)
+        return (self.u - ubar) ** 2 - sp.Float(self.half_width) ** 2 + self.v**2
+
+
+def _split_names(names: str | list[str] | tuple[str, ...], what: str) -> list[str]:
+    if isinstance(names, str):
+        out = names.replace(",", " ").split()
+    elif isinstance(names, (list, tuple)):
+        out = list(names)
+    else:
+        raise TypeError(f"{what}: expected a string of names or a list of names, got {type(names).__name__}")
+    if not out:
+        raise ValueError(f"{what}: expected at least one name, got none")
+    for n in out:
+        if not isinstance(n, str) or not n.isidentifier():
+            raise ValueError(f"{what}: {n!r} is not a valid identifier")
+    return out
+
+
+def _split_units(units, n: int, what: str) -> list[str]:
+    if units is None:
+        return ["-"] * n
+    us = units.split() if isinstance(units, str) else list(units)
+    if len(us) != n:
+        raise ValueError(f"{what}: expected {n} units (one per name), got {len(us)}: {units!r}")
+    return [str(u) for u in us]
+
+
+class OCP:
+    """Optimal control problem ``min phi(x(t+T)) + ∫ L dτ  s.t.  x' = f, C = 0, u in boxes``.
+
+    Parameters
+    ----------
+    name : str
+        A name for the problem (used in cache folder names and reports).
+
+    Notes
+    -----
+    Declare symbols with :meth:`states`, :meth:`inputs`, :meth:`param`, then assign
+    :attr:`dynamics`, :attr:`stage_cost`, optionally :attr:`terminal_cost`,
+    :attr:`constraints`, and call :meth:`bound_input` for each input box. The time symbol
+    :attr:`t` may appear in costs and dynamics. :meth:`validate` checks everything once;
+    :func:`spacempc.codegen.compile_ocp` calls it.
+    """
+
+    def __init__(self, name: str = "ocp"):
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"OCP name: expected a non-empty string, got {name!r}")
+        self.name = name
+        self.t = sp.Symbol("t", real=True)
+        self._x: list[sp.Symbol] = []
+        self._u: list[sp.Symbol] = []
+        self._p: list[sp.Symbol] = []
+        self.state_units: list[str] = []
+        self.input_units: list[str] = []
+        self.param_units: list[str] = []
+        self._p_default: list[float] = []
+        self._bounds: list[InputBound] = []
+        self._mu_eq: list[sp.Symbol] = []
+        self.dynamics: list = []
+        self.stage_cost = sp.Integer(0)
+        self.terminal_cost = sp.Integer(0)
+        self.constraints: list = []
+        self._names: set[str] = {"t"}
+
+    # ------------------------------------------------------------------ declaration
+    def _new_symbols(self, names, what) -> list[sp.Symbol]:
+        syms = []
+        for n in names:
+            if n in self._names:
+                raise ValueError(f"{what}: the name {n!r} is already used in problem {self.name!r}")
+            self._names.add(n)
+            syms.append(sp.Symbol(n, real=True))
+        return syms
+
+    def states(self, names, units=None) -> tuple[sp.Symbol, ...]:
+        """Declare states, e.g. ``ocp.states("x1 x2", units="m m/s")``; returns their symbols."""
+        ns = _split_names(names, "states")
+        us = _split_units(units, len(ns), "states")
+        syms = self._new_symbols(ns, "states")
+        self._x += syms
+        self.state_units += us
+        return tuple(syms)
+
+    def inputs(self, names, units=None) -> tuple[sp.Symbol, ...]:
+        """Declare control inputs, e.g. ``ocp.inputs("u1 u2", units="N N")``."""
+        ns = _split_names(names, "inputs")
+        us = _split_units(units, len(ns), "inputs")
+        syms = self._new_symbols(ns, "inputs")
+        self._u += syms
+        self.input_units += us
+        return tuple(syms)
+
+    def param(self, name: str, default: float, units: str = "-") -> sp.Symbol:
+        """Declare a parameter with a default value; its value can change without recompiling."""
+        (n,) = _split_names(name, "param")
+        try:
+            d = float(default)
+        except (TypeError, ValueError):
+            raise TypeError(f"param {name!r}: expected a number as default, got {default!r}") from None
+        if not math.isfinite(d):
+            raise ValueError(f"param {name!r}: expected a finite default, got {default!r}")
+        (sym,) = self._new_symbols([n], "param")
+        self._p.append(sym)
+        self._p_default.append(d)
+        self.param_units.append(str(units))
+        return sym
+
+    def bound_input(self, u: sp.Symbol, lower: float, upper: float, dummy_weight: float = 0.0) -> sp.Symbol:
+        """Box ``lower <= u <= upper`` as ``(u - ubar)^2 - r^2 + v^2 = 0`` with a dummy input ``v``.
+
+        Parameters
+        ----------
+        u : sympy.Symbol
+            An input declared with :meth:`inputs`.
+        lower, upper : float
+            The box, ``lower < upper``, in the input's units.
+        dummy_weight : float, optional
+            ``r_d``: adds ``-r_d * v`` to the stage cost (Ohtsuka's convention, which selects
+            ``v > 0``). Default 0: write the dummy's cost yourself with the returned symbol, as
+            the paper does (``+ g1 (u3 + u4) / 2``, SPEC §7f).
+
+        Returns
+        -------
+        sympy.Symbol
+            The dummy input ``v`` (named ``v_<u>``), usable in :attr:`stage_cost`.
+        """
+        if u not in self._u:
+            raise ValueError(f"bound_input: {u!r} is not an input of problem {self.name!r} (inputs: {self._u})")
+        if any(b.u == u for b in self._bounds):
+            raise ValueError(f"bound_input: input {u} already has a box")
+        try:
+            lo, hi, w = float(lower), float(upper), float(dummy_weight)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"bound_input({u}): expected numbers for lower, upper, dummy_weight, got {lower!r}, {upper!r}, {dummy_weight!r}"
+            ) from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(w)):
+            raise ValueError(f"bound_input({u}): bounds and dummy_weight must be finite, got {lo}, {hi}, {w}")
+        if not lo < hi:
+            raise ValueError(f"bound_input({u}): expected lower < upper, got lower={lo}, upper={hi}")
+        v, mu = self._new_symbols([f"v_{u}", f"mu_{u}"], "bound_input")
+        self._bounds.append(InputBound(u, lo, hi, v, mu, w))
+        return v
+
+    # ------------------------------------------------------------------ derived views
+    @property
+    def x(self) -> list[sp.Symbol]:
+        return list(self._x)
+
+    @property
+    def u(self) -> list[sp.Symbol]:
+        return list(self._u)
+
+    @property
+    def p(self) -> list[sp.Symbol]:
+        return list(self._p)
+
+    @property
+    def v(self) -> list[sp.Symbol]:
+        """Dummy inputs, one per input box."""
+        return [b.v for b in self._bounds]
+
+    @property
+    def mu(self) -> list[sp.Symbol]:
+        """Multipliers: one per input box, then one per extra equality constraint."""
+        if len(self._mu_eq) != len(self.constraints):
+            self._mu_eq = [sp.Symbol(f"mu_c{i + 1}", real=True) for i in range(len(self.constraints))]
+        return [b.mu for b in self._bounds] + list(self._mu_eq)
+
+    @property
+    def bounds(self) -> list[InputBound]:
+        return list(self._bounds)
+
+    @property
+    def nx(self) -> int:
+        return len(self._x)
+
+    @property
+    def nu(self) -> int:
+        return len(self._u)
+
+    @property
+    def nv(self) -> int:
+        return len(self._bounds)
+
+    @property
+    def nc(self) -> int:
+        """Number of equality constraints (input boxes included) = number of multipliers."""
+        return len(self._bounds) + len(self.constraints)
+
+    @property
+    def nuc(self) -> int:
+        """Size of one stage of the solver's unknowns: inputs, dummies, multipliers."""
+        return self.nu + self.nv + self.nc
+
+    @property
+    def np(self) -> int:
+        return len(self._p)
+
+    @property
+    def state_names(self) -> list[str]:
+        return [s.name for s in self._x]
+
+    @property
+    def input_names(self) -> list[str]:
+        return [s.name for s in self._u]
+
+    @property
+    def param_names(self) -> list[str]:
+        return [s.name for s in self._p]
+
+    @property
+    def stage_names(self) -> list[str]:
+        return [s.name for s in self.z]
+
+    @property
+    def z(self) -> list[sp.Symbol]:
+        """One stage of the unknowns: ``(u, v, mu)``."""
+        return self.u + self.v + self.mu
+
+    @property
+    def param_defaults(self) -> np.ndarray:
+        return np.array(self._p_default, dtype=float)
+
+    @property
+    def input_lower(self) -> np.ndarray:
+        lo = np.full(self.nu, -np.inf)
+        for b in self._bounds:
+            lo[self._u.index(b.u)] = b.lower
+        return lo
+
+    @property
+    def input_upper(self) -> np.ndarray:
+        hi = np.full(self.nu, np.inf)
+        for b in self._bounds:
+            hi[self._u.index(b.u)] = b.upper
+        return hi
+
+    def constraint_exprs(self) -> list[sp.Expr]:
+        """All equalities ``C = 0``: the input boxes first, then :attr:`constraints`."""
+        return [b.expr() for b in self._bounds] + [sp.sympify(c) for c in self.constraints]
+
+    def full_stage_cost(self) -> sp.Expr:
+        """``L`` including ``-dummy_weight * v`` for boxes declared with a dummy weight."""
+        L = sp.sympify(self.stage_cost)
+        for b in self._bounds:
+            if b.dummy_weight != 0.0:
+                L = L - sp.Float(b.dummy_weight) * b.v
+        return L
+
+    def hamiltonian(self, lmd: list[sp.Symbol]) -> sp.Expr:
+        """``H = L + lmd' f + mu' C`` (SPEC §5)."""
+        H = self.full_stage_cost()
+        for li, fi in zip(lmd, self.dynamics):
+            H += li * sp.sympify(fi)
+        for mi, ci in zip(self.mu, self.constraint_exprs()):
+            H += mi * ci
+        return H
+
+    # ------------------------------------------------------------------ checks
+    def validate(self) -> None:
+        """Check sizes and symbols once; raises ``ValueError``/``TypeError`` naming the culprit."""
+        if self.nx == 0:
+            raise ValueError(f"problem {self.name!r}: no states declared (use ocp.states)")
+        if self.nu == 0:
+            raise ValueError(f"problem {self.name!r}: no inputs declared (use ocp.inputs)")
+        try:
+            dyn = [sp.sympify(e) for e in list(self.dynamics)]
+        except (TypeError, sp.SympifyError) as exc:
+            raise TypeError(f"problem {self.name!r}: dynamics must be a list of expressions ({exc})") from None
+        if len(dyn) != self.nx:
+            raise ValueError(
+                f"problem {self.name!r}: dynamics has {len(dyn)} entries, expected one per state ({self.nx})"
+            )
+        allowed_f = set(self._x) | set(self._u) | set(self._p) | {self.t}
+        allowed_L = allowed_f | set(self.v)
+        checks = [(f"dynamics[{i}]", e, allowed_f) for i, e in enumerate(dyn)]
+        checks.append(("stage_cost", self.stage_cost, allowed_L))
+        checks.append(("terminal_cost", self.terminal_cost, set(self._x) | set(self._p) | {self.t}))
+        checks += [(f"constraints[{i}]", c, allowed_L) for i, c in enumerate(self.constraints)]
+        for what, e, allowed in checks:
+            try:
+                e = sp.sympify(e)
+            except (TypeError, sp.SympifyError) as exc:
+                raise TypeError(f"problem {self.name!r}: {what} is not an expression ({exc})") from None
+            extra = e.free_symbols - allowed
+            if extra:
+                names = ", ".join(sorted(s.name for s in extra))
+                raise ValueError(f"problem {self.name!r}: {what} uses undeclared or disallowed symbols: {names}")
+            if e.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
+                raise ValueError(f"problem {self.name!r}: {what} contains an infinity or NaN")
+
+    def hash(self) -> str:
+        """Digest of the symbolic problem: changes with any expression, not with parameter values."""
+        parts = [
+            self.name,
+            repr(self.state_names),
+            repr(self.input_names),
+            repr(self.param_names),
+            repr([(b.u.name, b.lower, b.upper, b.dummy_weight) for b in self._bounds]),
+            sp.srepr([sp.sympify(e) for e in self.dynamics]),
+            sp.srepr(sp.sympify(self.stage_cost)),
+            sp.srepr(sp.sympify(self.terminal_cost)),
+            sp.srepr([sp.sympify(c) for c in self.constraints]),
+        ]
+        return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
+
+    def __repr__(self) -> str:
+        return (
+            f"OCP({self.name!r}, states={self.state_names}, inputs={self.input_names}, "
+            f"params={self.param_names}, boxes={len(self._bounds)}, constraints={len(self.constraints)})"
+        )

@@ -1,0 +1,257 @@
+"""The C/GMRES controller object (Ohtsuka 2004): ``init(t, x)`` then ``update(t, x)`` per sample."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..codegen import CompiledProblem, compile_ocp
+from ..horizon import Horizon
+from ..ocp import OCP
+from ..settings import SolverSettings
+from .init import zero_horizon_newton
+
+__all__ = ["CGMRES", "UpdateStats"]
+
+STATUS_OK = "ok"
+STATUS_DEGRADED = "degraded"
+STATUS_FAILED = "failed"
+
+
+@dataclass
+class UpdateStats:
+    """What the last update did.
+
+    Attributes
+    ----------
+    residual : float
+        ``||F(U(t), x(t), t)||``, the optimality residual of the solution held at ``t``.
+    iterations : int
+        GMRES iterations (Krylov vectors) used.
+    update_time_s : float
+        Wall time of the public ``update`` call, s.
+    status : str
+        ``"ok"``, ``"degraded"`` or ``"failed"``.
+    """
+
+    residual: float = float("nan")
+    iterations: int = 0
+    update_time_s: float = 0.0
+    status: str = STATUS_OK
+
+
+def _as_problem(problem) -> CompiledProblem:
+    if isinstance(problem, CompiledProblem):
+        return problem
+    if isinstance(problem, OCP):
+        return compile_ocp(problem)
+    raise TypeError(f"expected an OCP or a CompiledProblem, got {type(problem).__name__}")
+
+
+class CGMRES:
+    """Continuation/GMRES NMPC with single shooting and forward differences.
+
+    Parameters
+    ----------
+    problem : OCP or CompiledProblem
+        The optimal control problem (compiled on first use, then cached).
+    horizon : Horizon
+        Horizon length law ``T(t)``.
+    settings : SolverSettings, optional
+        Grid, GMRES size, continuation gain, FD step (defaults documented there).
+    params : dict, optional
+        Parameter values overriding the problem's defaults (the controller's model).
+
+    Notes
+    -----
+    ``update(t, x)`` first computes ``U'`` at ``(t, x)`` and advances the solution to
+    ``U(t + dt) = U(t) + dt U'``, then returns the first input ``u_0`` of that *advanced*
+    solution: the input to hold over ``[t, t + dt)`` (the same convention as autogenu).
+    ``stats.residual`` is ``||F||`` of the solution held at ``t``, before the advance.
+
+    Examples
+    --------
+    >>> import spacempc as smp
+    >>> ctrl = smp.CGMRES(smp.models.rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings())
+    >>> ctrl.init(0.0, [0.0, 0.0])
+    >>> u = ctrl.update(0.0, [0.0, 0.0])
+    >>> u.shape
+    (2,)
+    """
+
+    def __init__(self, problem, horizon: Horizon, settings: SolverSettings | None = None, params: dict | None = None):
+        self.problem = _as_problem(problem)
+        if not isinstance(horizon, Horizon):
+            raise TypeError(f"horizon: expected a spacempc.Horizon, got {type(horizon).__name__}")
+        settings = SolverSettings() if settings is None else settings
+        if not isinstance(settings, SolverSettings):
+            raise TypeError(f"settings: expected a spacempc.SolverSettings, got {type(settings).__name__}")
+        if settings.shooting != "single" or settings.derivatives != "fd":
+            raise NotImplementedError(
+                f"CGMRES implements shooting='single', derivatives='fd'; got {settings.shooting!r}, {settings.derivatives!r}"
+            )
+        self.horizon = horizon
+        self.settings = settings
+        self.p = self.problem.params(params or {})
+        ocp = self.problem.ocp
+        self.nx, self.nu, self.nuc = ocp.nx, ocp.nu, ocp.nuc
+        self.state_names, self.input_names = ocp.state_names, ocp.input_names
+        self.input_lower, self.input_upper = ocp.input_lower, ocp.input_upper
+        self._core = self.problem.core("cgmres")
+        self._cfg = np.array(
+            [horizon.T_f, horizon.alpha, settings.h, settings.zeta_value, settings.dt, settings.breakdown_tol]
+        )
+        self.stats = UpdateStats()
+        self.initialised = False
+        self._allocate(settings.N, settings.kmax)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def dt(self) -> float:
+        return self.settings.dt
+
+    @property
+    def N(self) -> int:
+        return self._N
+
+    @property
+    def kmax(self) -> int:
+        return self._kmax
+
+    def _allocate(self, N: int, kmax: int, U: np.ndarray | None = None, dU: np.ndarray | None = None):
+        n = N * self.nuc
+        self._N, self._kmax = N, kmax
+        self.U = np.zeros(n) if U is None else U
+        self.dU = np.zeros(n) if dU is None else dU
+        self._X = np.zeros((N + 1, self.nx))
+        self._LMD = np.zeros((N + 1, self.nx))
+        self._V = np.zeros((kmax + 1, n))
+        self._Hm = np.zeros((kmax + 1, kmax))
+        self._vecs = np.zeros((5, n))
+        self._small = np.zeros((4, kmax + 1))
+        self._xs = np.zeros((3, self.nx))
+
+    def set_grid(self, N: int | None = None, kmax: int | None = None) -> None:
+        """Change the horizon grid ``N`` and/or GMRES size ``kmax`` at run time (no recompiling).
+
+        The current solution and its rate are resampled onto the new grid (linear interpolation
+        over the normalised horizon), so a running controller can continue.
+        """
+        N = self._N if N is None else N
+        kmax = self._kmax if kmax is None else kmax
+        self.settings = self.settings.replace(N=N, kmax=kmax)  # validates
+        N, kmax = self.settings.N, self.settings.kmax
+        U, dU = self.U, self.dU
+        if N != self._N:
+            old = (np.arange(self._N) + 0.5) / self._N
+            new = (np.arange(N) + 0.5) / N
+
+            def resample(A):
+                A = A.reshape(self._N, self.nuc)
+                return np.column_stack([np.interp(new, old, A[:, j]) for j in range(self.nuc)]).ravel()
+
+            U, dU = resample(U), resample(dU)
+        self._allocate(N, kmax, U, dU)
+
+    # ------------------------------------------------------------------ solving
+    def _check_x(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.nx,):
+            raise ValueError(f"x: expected shape ({self.nx},) ({', '.join(self.state_names)}), got {x.shape}")
+        return x
+
+    def init(self, t: float, x, z0=None, solve: bool | None = None) -> None:
+        """Initialise ``U`` with the zero-horizon Newton solution copied to all stages.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : array_like, shape (nx,)
+            Measured state.
+        z0 : array_like, shape (nuc,), optional
+            Starting stage ``(u, v, mu)`` for Newton (default: box centres, see
+            :func:`spacempc.solver.init.default_guess`).
+        solve : bool, optional
+            Also converge the full-horizon problem at ``(t, x)`` by Newton–GMRES. Default: only
+            when the horizon is not zero at ``t`` (fixed horizon).
+        """
+        x = self._check_x(x)
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"x: expected finite values, got {x}")
+        z, _, _ = zero_horizon_newton(
+            self.problem, float(t), x, self.p, z0, self.settings.newton_tol, self.settings.newton_maxiter
+        )
+        self.U[:] = np.tile(z, self._N)
+        self.dU[:] = 0.0
+        self.initialised = True
+        if solve is None:
+            solve = self.horizon(float(t)) > 0.0
+        if solve:
+            self.solve(t, x)
+
+    def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
+        """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
+
+        This is exact NMPC for the discretised problem (up to ``tol``), used to initialise with a
+        fixed horizon and to check the continuation. Returns the final ``||F||``.
+        """
+        x = self._check_x(x)
+        if not self.initialised:
+            raise RuntimeError("solve: call init(t, x) first")
+        n = self._N * self.nuc
+        k = min(n, max(self._kmax, 50))
+        V, Hm, small = np.zeros((k + 1, n)), np.zeros((k + 1, k)), np.zeros((4, k + 1))
+        core = self._core
+        r = np.inf
+        for _ in range(maxiter):
+            r, _ = core.newton_step(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
+            if r <= tol or not np.isfinite(r):
+                break
+        return float(self.residual(t, x))
+
+    def update(self, t: float, x) -> np.ndarray:
+        """Advance the solution with the measurement ``x(t)`` and return the input to apply.
+
+        Returns
+        -------
+        ndarray, shape (nu,)
+            ``u_0`` of ``U(t + dt)`` (continuous MPC output), to hold over ``[t, t + dt)``.
+        """
+        tic = time.perf_counter()
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.nx,):
+            self._check_x(x)
+        res, k = self._core.update(
+            float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
+        )
+        u = self.U[: self.nu].copy()
+        st = self.stats
+        st.residual = res
+        st.iterations = k
+        st.status = STATUS_OK if res == res and res < np.inf else STATUS_FAILED
+        st.update_time_s = time.perf_counter() - tic
+        return u
+
+    # ------------------------------------------------------------------ views
+    def residual(self, t: float, x) -> float:
+        """``||F(U, x, t)||`` of the current solution for the state ``x`` at ``t``."""
+        x = self._check_x(x)
+        return float(self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._vecs, self._xs))
+
+    @property
+    def stages(self) -> np.ndarray:
+        """Current solution as ``(N, nuc)``: each row ``(u, v, mu)`` (a view)."""
+        return self.U.reshape(self._N, self.nuc)
+
+    def predicted_states(self, t: float, x) -> np.ndarray:
+        """States predicted along the horizon by the current solution, ``(N + 1, nx)``."""
+        self.residual(t, x)
+        return self._X.copy()
+
+    def predicted_costates(self, t: float, x) -> np.ndarray:
+        """Costates ``lmd_0..lmd_N`` of the current solution, ``(N + 1, nx)``."""
+        self.residual(t, x)
+        return self._LMD.copy()

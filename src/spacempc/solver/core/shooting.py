@@ -1,0 +1,35 @@
+"""Single shooting: the optimality function F(U, x, t) of the discretised OCP (SPEC §5).
+
+``U`` is flat ``(N * NUC,)``: stage ``i`` is ``U[i*NUC:(i+1)*NUC] = (u_i, v_i, mu_i)``.
+Work arrays ``X`` and ``LMD`` are ``(N + 1, NX)``: predicted states and costates.
+"""
+
+from numba import njit
+
+from spacempc._jit import FASTMATH
+
+from .problem import NUC, NX, f, hxhu, phix
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def F(U, x0, t, T, p, X, LMD, fbuf, out):
+    """Write F(U, x0, t) into ``out`` for horizon length ``T``; ``X``, ``LMD`` are filled too.
+
+    x_{i+1} = x_i + dtau f(x_i, u_i, t_i);  lmd_N = phi_x(x_N);
+    lmd_i = lmd_{i+1} + dtau H_x(x_i, u_i, lmd_{i+1}, t_i);  F_i = H_u(x_i, u_i, lmd_{i+1}, t_i).
+    """
+    N = U.shape[0] // NUC
+    dtau = T / N
+    for j in range(NX):
+        X[0, j] = x0[j]
+    for i in range(N):
+        ti = t + i * dtau
+        f(ti, X[i], U[i * NUC:(i + 1) * NUC], p, fbuf)
+        for j in range(NX):
+            X[i + 1, j] = X[i, j] + dtau * fbuf[j]
+    phix(t + T, X[N], p, LMD[N])
+    for i in range(N - 1, -1, -1):
+        ti = t + i * dtau
+        hxhu(ti, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, fbuf, out[i * NUC:(i + 1) * NUC])
+        for j in range(NX):
+            LMD[i, j] = LMD[i + 1, j] + dtau * fbuf[j]

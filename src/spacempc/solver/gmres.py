@@ -1,0 +1,156 @@
+"""Matrix-free GMRES(kmax) with modified Gram–Schmidt and Givens rotations.
+
+The building blocks are compiled (numba) and problem independent: the continuation update
+(:mod:`spacempc.solver.core.cgmres`) drives them with its finite-difference operator, and
+:func:`gmres` drives them with any Python or dense operator (tests, users).
+
+Happy breakdown: when the Krylov space becomes invariant (``||w|| <= breakdown_tol * beta``)
+the current iterate is already the exact solution in that space; iteration stops there without
+dividing by (nearly) zero, and a zero initial residual returns the initial guess unchanged
+(which is then the exact solution, not a stall).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .._jit import FASTMATH
+
+__all__ = ["gmres", "arnoldi_givens", "gmres_combine"]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
+    """Orthogonalise ``w = A V[k]`` against ``V[:k+1]``, store column ``k`` of the Hessenberg
+    matrix ``Hm`` already rotated into upper triangular form, update the rotated right-hand side
+    ``g``, and store ``V[k+1]`` unless the space is invariant.
+
+    Returns ``True`` on a happy breakdown (``V[k+1]`` is not formed).
+    ``|g[k+1]|`` is the residual norm of the least-squares solution with ``k+1`` vectors.
+    """
+    n = w.shape[0]
+    for j in range(k + 1):
+        s = 0.0
+        for i in range(n):
+            s += w[i] * V[j, i]
+        Hm[j, k] = s
+        for i in range(n):
+            w[i] -= s * V[j, i]
+    wn = 0.0
+    for i in range(n):
+        wn += w[i] * w[i]
+    wn = math.sqrt(wn)
+    Hm[k + 1, k] = wn
+    breakdown = wn <= breakdown_tol
+    if not breakdown:
+        inv = 1.0 / wn
+        for i in range(n):
+            V[k + 1, i] = w[i] * inv
+    # apply the previous rotations to the new column
+    for j in range(k):
+        a = Hm[j, k]
+        b = Hm[j + 1, k]
+        Hm[j, k] = cs[j] * a + sn[j] * b
+        Hm[j + 1, k] = -sn[j] * a + cs[j] * b
+    a = Hm[k, k]
+    b = Hm[k + 1, k]
+    r = math.hypot(a, b)
+    if r == 0.0:
+        cs[k] = 1.0
+        sn[k] = 0.0
+    else:
+        cs[k] = a / r
+        sn[k] = b / r
+    Hm[k, k] = r
+    Hm[k + 1, k] = 0.0
+    g[k + 1] = -sn[k] * g[k]
+    g[k] = cs[k] * g[k]
+    return breakdown
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def gmres_combine(V, Hm, g, m, y, out):
+    """``out += V[:m]' y`` with ``y`` solving the rotated triangular system ``Hm[:m,:m] y = g[:m]``.
+
+    A zero pivot (a singular projected system) drops that direction instead of dividing by zero.
+    """
+    n = out.shape[0]
+    for i in range(m - 1, -1, -1):
+        s = g[i]
+        for j in range(i + 1, m):
+            s -= Hm[i, j] * y[j]
+        d = Hm[i, i]
+        y[i] = s / d if d != 0.0 else 0.0
+    for j in range(m):
+        yj = y[j]
+        for i in range(n):
+            out[i] += yj * V[j, i]
+
+
+def gmres(matvec, b, x0=None, kmax=None, breakdown_tol=1e-14):
+    """Solve ``A x = b`` with GMRES(kmax) from ``x0``, ``A`` given only through ``matvec``.
+
+    Parameters
+    ----------
+    matvec : callable or ndarray
+        ``v -> A v``, or a dense square matrix.
+    b : array_like, shape (n,)
+    x0 : array_like, optional
+        Initial guess (default zeros).
+    kmax : int, optional
+        Number of Krylov iterations (default ``n``: exact in exact arithmetic).
+    breakdown_tol : float
+        Relative tolerance on ``||w|| / ||r0||`` for a happy breakdown.
+
+    Returns
+    -------
+    x : ndarray
+    iterations : int
+        Krylov vectors used.
+    residual : float
+        ``||b - A x||`` estimated from the rotated right-hand side.
+
+    Examples
+    --------
+    >>> A = np.array([[4.0, 1.0], [2.0, 3.0]]); b = np.array([1.0, 2.0])
+    >>> x, k, r = gmres(A, b)
+    >>> bool(np.allclose(A @ x, b)), k
+    (True, 2)
+    """
+    b = np.asarray(b, dtype=float)
+    if b.ndim != 1:
+        raise ValueError(f"gmres: b must be 1-D, got shape {b.shape}")
+    n = b.shape[0]
+    if isinstance(matvec, np.ndarray):
+        A = np.asarray(matvec, dtype=float)
+        if A.shape != (n, n):
+            raise ValueError(f"gmres: matrix must be ({n}, {n}), got {A.shape}")
+        matvec = A.__matmul__
+    if not callable(matvec):
+        raise TypeError("gmres: matvec must be callable or a square ndarray")
+    kmax = n if kmax is None else int(kmax)
+    if kmax < 1:
+        raise ValueError(f"gmres: kmax must be >= 1, got {kmax}")
+    x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+    if x.shape != (n,):
+        raise ValueError(f"gmres: x0 must have shape ({n},), got {x.shape}")
+    r = b - matvec(x)
+    beta = float(np.linalg.norm(r))
+    if beta == 0.0:
+        return x, 0, 0.0
+    V = np.zeros((kmax + 1, n))
+    Hm = np.zeros((kmax + 1, kmax))
+    cs, sn, g, y = np.zeros(kmax), np.zeros(kmax), np.zeros(kmax + 1), np.zeros(kmax)
+    V[0] = r / beta
+    g[0] = beta
+    m = 0
+    for k in range(kmax):
+        w = np.array(matvec(V[k]), dtype=float)
+        m = k + 1
+        if arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol * beta):
+            break
+    gmres_combine(V, Hm, g, m, y, x)
+    return x, m, abs(float(g[m]))
