@@ -74,6 +74,13 @@ __all__ = [
     "save_run",
     "run_to_dir",
     "reproduce",
+    "build_ocp",
+    "build_controller",
+    "build_settings",
+    "build_horizon",
+    "build_actuator",
+    "build_plant",
+    "build_task",
     "atomic_output_dir",
     "check_output_dir",
 ]
@@ -261,6 +268,8 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("x_target", "vec", unit="m, m/s", length="nx", doc="target state x_f of the cost"),
         _Field("gap_m", "float", unit="m", kinds=("chain",),
                doc="desired gaps x1 - x3 and x3 - x5 in the w_gap cost term", **_NONNEG),
+        _Field("settle_band", "float", 0.02, unit="-", lo=0.0, lo_strict=True, hi=1.0,
+               hi_strict=True, doc="settling band of the metrics, fraction of the move"),
     ),
     "cost": (
         _Field("Q", "vec", unit="-", length="nx", doc="diagonal of the state weight Q", **_NONNEG),
@@ -367,6 +376,7 @@ class ChainModel:
 class Task:
     x0: Vec
     x_target: Vec
+    settle_band: float = 0.02
     gap_m: float | None = None  # chain only
 
 
@@ -985,19 +995,27 @@ def _dump_toml(data: Mapping[str, Mapping[str, Any]], *, comments: bool, kind: s
 
 @dataclass(frozen=True)
 class Built:
-    """Everything one closed-loop run needs, built from a :class:`Scenario`."""
+    """Everything one closed-loop run needs, built from a :class:`Scenario` by :func:`build`."""
 
     scenario: Scenario
-    ocp: Any
-    controller: Any
-    plant: Any
-    actuator: Any
+    ocp: Any  # spacempc.ocp.OCP
+    controller: Any  # spacempc.solver.CGMRES
+    plant: Any  # spacempc.plant.RK4Plant
+    actuator: Any  # spacempc.actuators.Actuator
     x0: Any  # (nx,) float64
     x_target: Any  # (nx,) float64
     duration_s: float
     dt_s: float
-    passive_position_index: int  # index in x of the objective body's position
-    target_position_m: float  # x_target at that index
+    task: Any  # spacempc.result.Task: what metrics() measures
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """Copied into ``result.meta`` by :meth:`simulate`."""
+        s = self.scenario
+        meta = {"scenario": s.name, "model": s.model.kind, "description": s.scenario.description}
+        if s.task.gap_m is not None:
+            meta["nominal_gap_m"] = s.task.gap_m
+        return meta
 
     def simulate(self):
         """Run the closed loop once and return the :class:`~spacempc.result.Result`."""
@@ -1005,7 +1023,7 @@ class Built:
 
         return simulate(
             self.controller, self.plant, self.actuator, self.x0.copy(), self.duration_s,
-            x_target=self.x_target.copy(),
+            x_target=self.x_target.copy(), meta=self.meta,
         )
 
 
@@ -1039,9 +1057,9 @@ def build_ocp(scenario: Scenario):
         )
     try:
         return builder(**kwargs)
+    except ScenarioError:
+        raise
     except (ValueError, TypeError) as e:
-        if isinstance(e, ScenarioError):
-            raise
         raise ScenarioError(f"the {s.model.kind!r} model rejected the scenario: {e}",
                             key="model", source=s.source) from e
 
@@ -1055,7 +1073,7 @@ def build_settings(scenario: Scenario):
         dt=scenario.simulation.dt_s,
         N=s.N,
         kmax=s.kmax,
-        zeta=scenario.zeta,
+        zeta=None if isinstance(s.zeta, str) else s.zeta,  # None: 1/dt
         h=s.h,
         newton_tol=s.newton_tol,
         newton_maxiter=s.newton_maxiter,
@@ -1065,6 +1083,7 @@ def build_settings(scenario: Scenario):
 
 
 def build_horizon(scenario: Scenario):
+    """:class:`~spacempc.horizon.Horizon` from the [horizon] section."""
     from spacempc.horizon import Horizon
 
     return Horizon(scenario.horizon.T_f_s, scenario.horizon.alpha_per_s)
@@ -1076,11 +1095,17 @@ def build_controller(scenario: Scenario, ocp=None):
     if scenario.solver.kind == "cgmres":
         from spacempc.solver import CGMRES
 
-        return CGMRES(ocp, build_horizon(scenario), build_settings(scenario))
+        try:
+            return CGMRES(ocp, build_horizon(scenario), build_settings(scenario))
+        except NotImplementedError as e:
+            key = "solver.shooting" if scenario.solver.shooting != "single" else "solver.derivatives"
+            raise ScenarioError(f"not available yet: {e}", key=key, source=scenario.source) from e
     raise ScenarioError(f"no controller {scenario.solver.kind!r}", key="solver.kind")  # pragma: no cover
 
 
 def build_actuator(scenario: Scenario):
+    """:class:`~spacempc.actuators.OnOffDeadband` (eq. 4-5, thruster 1 pushes +x, thruster 2
+    pushes -x) or :class:`~spacempc.actuators.Ideal`, from the [actuator] section."""
     from spacempc import actuators
 
     a = scenario.actuator
@@ -1089,34 +1114,57 @@ def build_actuator(scenario: Scenario):
     return actuators.OnOffDeadband(u_max=a.u_max_N, deadband=a.deadband_N, directions=(+1, -1))
 
 
-def build_plant(scenario: Scenario, ocp=None):
+def build_plant(scenario: Scenario, problem=None):
+    """:class:`~spacempc.plant.RK4Plant` of the scenario's model (``problem``: an OCP or an
+    already compiled problem, to share the controller's kernels)."""
     from spacempc.plant import RK4Plant
 
-    ocp = build_ocp(scenario) if ocp is None else ocp
-    return RK4Plant(ocp, substeps=scenario.plant.substeps)
+    problem = build_ocp(scenario) if problem is None else problem
+    return RK4Plant(problem, substeps=scenario.plant.substeps)
+
+
+def build_task(scenario: Scenario):
+    """:class:`~spacempc.result.Task` for the metrics: the objective body's position index,
+    target and start, the chain's gap pairs, the settling band."""
+    from spacempc.result import Task as MetricsTask
+
+    s = scenario
+    i = s.passive_position_index
+    gaps: tuple = ()
+    if s.model.kind == "chain":
+        # x1 - x3 and x3 - x5: neighbouring bodies' positions
+        gaps = tuple((2 * b, 2 * (b + 1)) for b in range(s.kind.n_links))
+    return MetricsTask(
+        passive_index=i,
+        target_m=s.task.x_target[i],
+        start_m=s.task.x0[i],
+        gaps=gaps,
+        nominal_gap_m=s.task.gap_m if s.task.gap_m is not None else 1.5,
+        band=s.task.settle_band,
+    )
 
 
 def build(scenario: Scenario) -> Built:
-    """Turn a scenario into its OCP, controller, plant and actuator (nothing is run)."""
+    """Turn a scenario into its OCP, controller, plant, actuator and metrics task (nothing is
+    run). Raises :class:`ScenarioError` where the library rejects a value validation let
+    through."""
     import numpy as np
 
     if not isinstance(scenario, Scenario):
         raise TypeError(f"build() expects a Scenario, got {type(scenario).__name__}")
     ocp = build_ocp(scenario)
-    x_target = np.asarray(scenario.task.x_target, dtype=np.float64)
-    i = scenario.passive_position_index
+    controller = build_controller(scenario, ocp)
     return Built(
         scenario=scenario,
         ocp=ocp,
-        controller=build_controller(scenario, ocp),
-        plant=build_plant(scenario, ocp),
+        controller=controller,
+        plant=build_plant(scenario, getattr(controller, "problem", ocp)),
         actuator=build_actuator(scenario),
         x0=np.asarray(scenario.task.x0, dtype=np.float64),
-        x_target=x_target,
+        x_target=np.asarray(scenario.task.x_target, dtype=np.float64),
         duration_s=scenario.simulation.duration_s,
         dt_s=scenario.simulation.dt_s,
-        passive_position_index=i,
-        target_position_m=float(x_target[i]),
+        task=build_task(scenario),
     )
 
 
@@ -1127,47 +1175,9 @@ def _as_scenario(s: Scenario | str | os.PathLike, overrides: Iterable[str] = ())
 
 
 def run_scenario(scenario: Scenario | str | os.PathLike, overrides: Iterable[str] = ()):
-    """Build and run one closed loop; return the :class:`~spacempc.result.Result`."""
+    """Build and run one closed loop; return the :class:`~spacempc.result.Result`
+    (``result.metrics(build_task(s))`` gives the task's figures of merit)."""
     return build(_as_scenario(scenario, overrides)).simulate()
-
-
-def metrics_of(result, built: Built) -> dict[str, Any]:
-    """The result's metrics for the scenario's task, plus the scenario's identity."""
-    m = _call_metrics(result, built)
-    out = {"scenario": built.scenario.name, "model": built.scenario.model.kind}
-    out.update(_jsonable(m))
-    return out
-
-
-def _call_metrics(result, built: Built) -> Mapping[str, Any]:
-    import inspect
-
-    fn = result.metrics
-    try:
-        params = inspect.signature(fn).parameters
-    except (TypeError, ValueError):  # pragma: no cover
-        params = {}
-    candidates = {
-        "x_target": built.x_target,
-        "position_index": built.passive_position_index,
-        "passive_index": built.passive_position_index,
-        "target_position_m": built.target_position_m,
-    }
-    kwargs = {k: v for k, v in candidates.items() if k in params}
-    return fn(**kwargs)
-
-
-def _jsonable(v: Any) -> Any:
-    """Convert numpy scalars/arrays (and nested containers) to JSON-friendly values."""
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if hasattr(v, "tolist"):
-        return _jsonable(v.tolist())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else (1e308 if v > 0 else -1e308)
-    return v
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1180,22 +1190,25 @@ _RESULT_MARKERS = ("metrics.json", "summary.json")
 def check_output_dir(out_dir: str | os.PathLike) -> Path:
     """Fail early (:class:`OutputError`) if ``out_dir`` cannot receive a result: its parent
     cannot be created or written, it is a file, or it is a non-empty directory that is not a
-    previous spacempc result. Returns the absolute path."""
+    previous spacempc result (no ``metrics.json``/``summary.json``) -- a result directory is
+    replaced, anything else is never deleted. Returns the absolute path."""
     out = Path(out_dir).expanduser().absolute()
-    if out.exists():
-        if not out.is_dir():
-            raise OutputError(f"--out {out_dir}: exists and is not a directory")
-        entries = list(out.iterdir())
-        if entries and not any((out / m).is_file() for m in _RESULT_MARKERS):
-            raise OutputError(
-                f"--out {out_dir}: is a non-empty directory that is not a spacempc result; "
-                "refusing to replace it (choose a new or empty directory)"
-            )
-    parent = out.parent
     try:
+        if out.exists():
+            if not out.is_dir():
+                raise OutputError(f"--out {out_dir}: exists and is not a directory")
+            entries = list(out.iterdir())
+            if entries and not any((out / m).is_file() for m in _RESULT_MARKERS):
+                raise OutputError(
+                    f"--out {out_dir}: is a non-empty directory that is not a spacempc result; "
+                    "refusing to replace it (choose a new or empty directory)"
+                )
+        parent = out.parent
         parent.mkdir(parents=True, exist_ok=True)
+    except OutputError:
+        raise
     except OSError as e:
-        raise OutputError(f"--out {out_dir}: cannot create {parent}: {e.strerror or e}") from None
+        raise OutputError(f"--out {out_dir}: {e.strerror or e}") from None
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"--out {out_dir}: {parent} is not writable")
     return out
@@ -1236,7 +1249,7 @@ class atomic_output_dir:
         return False
 
     def _commit(self) -> None:
-        os.chmod(self.tmp, 0o777 & ~_umask())
+        os.chmod(self.tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700
         out = self.out
         if out.exists() and any(out.iterdir()):
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
@@ -1260,34 +1273,25 @@ def _umask() -> int:
     return mask
 
 
-def write_result(result, built: Built, directory: str | os.PathLike, *, figures: bool = True,
-                 prefix: str | None = None) -> dict[str, Any]:
-    """Write trajectory, metrics.json, the resolved scenario.toml and (optionally) the figures
-    into an existing ``directory`` (not atomic; see :func:`save_run`). Returns the metrics."""
-    d = Path(directory)
-    result.save(d)
-    metrics = metrics_of(result, built)
-    (d / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
-    (d / "scenario.toml").write_text(built.scenario.to_toml())
-    if figures:
-        from spacempc.plotting import save_figures
-
-        save_figures(result, d, prefix or built.scenario.name)
-    return metrics
-
-
 def save_run(result, built: Built, out_dir: str | os.PathLike, *, figures: bool = True) -> dict:
-    """Write one run's files atomically into ``out_dir``; return the metrics."""
-    with atomic_output_dir(out_dir) as tmp:
-        return write_result(result, built, tmp, figures=figures)
+    """Write one run atomically into ``out_dir`` -- ``trajectory.csv``, ``metrics.json``,
+    ``meta.json``, the resolved ``scenario.toml`` and (``figures``) the paper's figures and
+    ``||F||`` -- and return the metrics. A failure leaves ``out_dir`` as it was."""
+    out = check_output_dir(out_dir)
+    extra = {"scenario.toml": built.scenario.to_toml()}
+    try:
+        result.save(out, task=built.task, extra_files=extra, figures=figures, overwrite=True)
+    except OSError as e:
+        raise OutputError(f"--out {out_dir}: cannot write the result: {e.strerror or e}") from None
+    return result.metrics(built.task)
 
 
 def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLike,
                overrides: Iterable[str] = (), *, figures: bool = True) -> dict[str, Any]:
-    """``spacempc run``: load, run, and write DIR/trajectory.csv, DIR/metrics.json,
-    DIR/scenario.toml and the figures, atomically. Returns the metrics."""
+    """``spacempc run``: load, run, and write the result atomically into ``out_dir`` (see
+    :func:`save_run`). Returns the metrics."""
     s = _as_scenario(scenario, overrides)
-    check_output_dir(out_dir)  # before minutes of simulation
+    check_output_dir(out_dir)  # fail before minutes of simulation
     built = build(s)
     result = built.simulate()
     return save_run(result, built, out_dir, figures=figures)
@@ -1296,8 +1300,9 @@ def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLik
 def reproduce(out_dir: str | os.PathLike, overrides: Iterable[str] = (), *,
               scenarios: Sequence[str] = ("direct", "cooperative"),
               figures: bool = True) -> dict[str, dict[str, Any]]:
-    """``spacempc reproduce``: run the paper's scenarios into DIR/<name>/ (the whole DIR is
-    replaced atomically) and write DIR/summary.json. ``overrides`` apply to every scenario.
+    """``spacempc reproduce``: run the paper's scenarios into ``out_dir/<name>/`` (figures 3-6
+    for ``direct``, 7-10 for ``cooperative``, plus ``||F||``) and write ``out_dir/summary.json``;
+    the whole ``out_dir`` is replaced atomically. ``overrides`` apply to every scenario.
     Returns ``{name: metrics}``."""
     overrides = list(overrides)
     loaded = [load(name, overrides) for name in scenarios]  # validate all before running any
@@ -1306,8 +1311,6 @@ def reproduce(out_dir: str | os.PathLike, overrides: Iterable[str] = (), *,
         for s in loaded:
             built = build(s)
             result = built.simulate()
-            sub = tmp / s.name
-            sub.mkdir()
-            summary[s.name] = write_result(result, built, sub, figures=figures)
+            summary[s.name] = save_run(result, built, tmp / s.name, figures=figures)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary

@@ -1,0 +1,218 @@
+"""Command line: ``spacempc <command> ...`` (also ``python -m spacempc``).
+
+A thin layer over the library: every command parses its arguments, makes one library call
+(:mod:`spacempc.scenario`) and prints what it got. Commands live in :data:`COMMANDS`; a new one
+is a function decorated with :func:`command`.
+
+Exit status: 0 success, 2 user mistake (bad scenario, bad ``--set``, missing file, unusable
+``--out``, bad arguments; one line ``spacempc: error: ...`` on stderr, never a traceback),
+130 interrupted. Set ``SPACEMPC_DEBUG=1`` to get the traceback of a user error too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from spacempc import scenario as sc
+
+PROG = "spacempc"
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad command-line arguments (raised by the parser instead of exiting)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage block
+        raise UsageError(f"{message} (see '{self.prog} --help')")
+
+
+@dataclass(frozen=True)
+class Command:
+    name: str
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    handler: Callable[[argparse.Namespace], int]
+
+
+COMMANDS: dict[str, Command] = {}
+
+
+def command(name: str, help: str, configure: Callable[[argparse.ArgumentParser], None] = lambda p: None):
+    """Register ``handler(args) -> exit status`` as subcommand ``name``."""
+
+    def deco(handler):
+        COMMANDS[name] = Command(name, help, configure, handler)
+        return handler
+
+    return deco
+
+
+# ----------------------------------------------------------------------------------------------
+# Shared arguments
+# ----------------------------------------------------------------------------------------------
+
+
+def _add_set(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+        help="override one scenario key, e.g. --set solver.N=100 --set actuator.kind=ideal "
+             "(VALUE is a TOML literal; bare words are strings); repeatable",
+    )
+
+
+def _add_scenario(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", metavar="SCENARIO|FILE.toml",
+                   help=f"built-in scenario ({', '.join(sc.list_builtin())}) or a scenario file")
+    _add_set(p)
+
+
+def _add_out(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help=f"output directory for {what}; written atomically (a previous result "
+                        "there is replaced, any other non-empty directory is refused)")
+    p.add_argument("--no-figures", dest="figures", action="store_false",
+                   help="skip the figures (faster)")
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return str(v)
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+_SUMMARY_KEYS = ("completed", "final_error_m", "settling_time_s", "overshoot_m", "final_speed_mps",
+                 "max_gap_error_m", "impulse_Ns", "firings", "time_both_on_s", "max_residual",
+                 "final_residual", "update_time_median_s")
+
+
+def _print_metrics(name: str, metrics: dict, out=None) -> None:
+    """A few headline metrics, one per line (all of them are in metrics.json)."""
+    out = sys.stdout if out is None else out
+    keys = [k for k in _SUMMARY_KEYS if k in metrics] or [
+        k for k, v in metrics.items() if isinstance(v, (int, float, str, type(None)))][:12]
+    print(f"{name}:", file=out)
+    for k in keys:
+        print(f"  {k:<22} {_fmt(metrics[k])}", file=out)
+
+
+# ----------------------------------------------------------------------------------------------
+# Commands
+# ----------------------------------------------------------------------------------------------
+
+
+def _configure_run(p):
+    _add_scenario(p)
+    _add_out(p, "trajectory.csv, metrics.json, scenario.toml and figures")
+
+
+@command("run", "run one closed loop and write its trajectory, metrics, scenario and figures",
+         _configure_run)
+def _cmd_run(args) -> int:
+    metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures)
+    _print_metrics(str(args.scenario), metrics)
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def _configure_reproduce(p):
+    _add_set(p)
+    _add_out(p, "DIR/direct/, DIR/cooperative/ and DIR/summary.json")
+
+
+@command("reproduce", "run both paper scenarios (Figs. 3-6 and 7-10) into DIR/<scenario>/",
+         _configure_reproduce)
+def _cmd_reproduce(args) -> int:
+    summary = sc.reproduce(args.out, args.overrides, figures=args.figures)
+    for name, metrics in summary.items():
+        _print_metrics(name, metrics)
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+@command("list", "list the built-in scenarios and model kinds")
+def _cmd_list(args) -> int:
+    print("scenarios:")
+    for name in sc.list_builtin():
+        s = sc.load(name)
+        print(f"  {name:<14} {s.scenario.description}")
+    print("models:")
+    for kind in sc.MODEL_KINDS.values():
+        print(f"  {kind.name:<14} {kind.description} (nx={kind.nx}, nu={kind.nu})")
+    return EXIT_OK
+
+
+def _configure_show(p):
+    _add_scenario(p)
+    p.add_argument("--no-comments", dest="comments", action="store_false",
+                   help="plain TOML without the unit/doc comments")
+
+
+@command("show", "print the fully resolved scenario as TOML", _configure_show)
+def _cmd_show(args) -> int:
+    s = sc.load(args.scenario, args.overrides)
+    sys.stdout.write(s.to_toml(comments=args.comments))
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------------------------------------
+# Entry point
+# ----------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog=PROG,
+        description="Nonlinear MPC (C/GMRES) of cooperating space robots (Kannan et al. 2017).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for cmd in COMMANDS.values():
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
+        cmd.configure(p)
+        p.set_defaults(_handler=cmd.handler)
+    return parser
+
+
+def _error(message: str) -> int:
+    message = " ".join(str(message).split())  # exactly one line
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit status (never raises for a user mistake)."""
+    debug = bool(os.environ.get("SPACEMPC_DEBUG"))
+    try:
+        args = build_parser().parse_args(argv)
+        if getattr(args, "_handler", None) is None:
+            return _error("missing COMMAND; one of: " + ", ".join(COMMANDS)
+                          + f" (see '{PROG} --help')")
+        return args._handler(args)
+    except (sc.ScenarioError, sc.OutputError, UsageError) as e:
+        if debug:
+            traceback.print_exc()
+        return _error(str(e))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `spacempc show direct | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:  # pragma: no cover
+            pass
+        return EXIT_OK
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
