@@ -1,0 +1,227 @@
+"""The paper's figures from a :class:`spacempc.result.Result`.
+
+Figures (names in :data:`FIGURES`):
+
+``positions``
+    Positions over time (paper Fig. 3 rigid, Fig. 7 chain), targets dashed.
+``velocities``
+    Velocities over time (Fig. 4 / Fig. 8).
+``u_mpc``
+    The MPC's continuous output u_opt (Fig. 5 / Fig. 9).
+``actuator``
+    The ON-OFF actuator response, the force profile actually applied, one panel per thruster
+    (Fig. 6 / Fig. 10).
+``residual``
+    The optimality residual ||F|| of C/GMRES over time (log scale).
+
+Every figure is a standalone :class:`matplotlib.figure.Figure` on an Agg canvas: ``pyplot`` is
+never imported, so no global figure state is created or leaked.
+
+Examples
+--------
+>>> from spacempc.plotting import save_figures
+>>> paths = save_figures(result, "out/direct", prefix="direct_")   # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+__all__ = ["FIGURES", "make_figures", "save_figures", "plot_positions", "plot_velocities",
+           "plot_u_mpc", "plot_actuator", "plot_residual"]
+
+FIGURES = ("positions", "velocities", "u_mpc", "actuator", "residual")
+
+_BODY_LABELS = {
+    2: ["passive body", "passive body"],
+    6: ["servicer 1", "servicer 1", "passive body", "passive body", "servicer 3", "servicer 3"],
+}
+_INPUT_LABELS = {  # by nx: the paper's rigid (servicers 1, 2) and chain (servicers 1, 3) systems
+    2: ["thruster of servicer 1", "thruster of servicer 2"],
+    6: ["thruster of servicer 1", "thruster of servicer 3"],
+}
+
+
+def _new_figure(nrows: int = 1, figsize=(7.0, 4.0)):
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, axes
+
+
+def _split_states(result) -> tuple[list[int], list[int]]:
+    """Indices of positions (units m) and velocities (m/s); by parity if units are unknown."""
+    units = [u.strip() for u in result.state_units]
+    pos = [i for i, u in enumerate(units) if u == "m"]
+    vel = [i for i, u in enumerate(units) if u in ("m/s", "m s^-1", "m s-1")]
+    if not pos and not vel:
+        pos = list(range(0, result.nx, 2))
+        vel = list(range(1, result.nx, 2))
+    return pos, vel
+
+
+def _state_label(result, i: int) -> str:
+    bodies = _BODY_LABELS.get(result.nx)
+    name = result.state_names[i]
+    return f"{name} ({bodies[i]})" if bodies else name
+
+
+def _input_label(result, i: int) -> str:
+    labels = _INPUT_LABELS.get(result.nx) if result.nu == 2 else None
+    name = result.input_names[i]
+    return f"{name} ({labels[i]})" if labels else name
+
+
+def _unit(u: str, default: str) -> str:
+    return u if u else default
+
+
+def _title(result, what: str) -> str:
+    name = result.meta.get("scenario") or result.meta.get("name")
+    return f"{name}: {what}" if name else what
+
+
+def _plot_states(result, idx: Sequence[int], ylabel: str, what: str, default_unit: str) -> Figure:
+    fig, (ax,) = _new_figure()
+    tt, xx = result.x_with_final()
+    target = result.meta.get("x_target")
+    for i in idx:
+        (line,) = ax.plot(tt, xx[:, i], label=_state_label(result, i))
+        if target is not None and target[i] is not None:
+            ax.axhline(target[i], color=line.get_color(), ls="--", lw=0.8, alpha=0.7)
+    unit = _unit(result.state_units[idx[0]], default_unit) if idx else default_unit
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel(f"{ylabel} ({unit})")
+    ax.set_title(_title(result, what))
+    ax.grid(True, alpha=0.3)
+    if idx:
+        ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_positions(result) -> Figure:
+    """Positions over time (paper Fig. 3 / Fig. 7); dashed lines are the targets if known."""
+    pos, _ = _split_states(result)
+    return _plot_states(result, pos, "position", "positions", "m")
+
+
+def plot_velocities(result) -> Figure:
+    """Velocities over time (paper Fig. 4 / Fig. 8)."""
+    _, vel = _split_states(result)
+    return _plot_states(result, vel, "velocity", "velocities", "m/s")
+
+
+def plot_u_mpc(result) -> Figure:
+    """The MPC's continuous output u_opt, held over each sample (paper Fig. 5 / Fig. 9).
+
+    If ``result.meta["deadband_N"]`` is given (scalar or per input), the trigger levels
+    ``+-f_t`` are drawn dotted.
+    """
+    fig, (ax,) = _new_figure()
+    tt = np.append(result.t, result.t_final) if result.n else result.t
+    for i in range(result.nu):
+        y = np.append(result.u_mpc[:, i], result.u_mpc[-1, i]) if result.n else result.u_mpc[:, i]
+        ax.step(tt, y, where="post", label=_input_label(result, i))
+    db = result.meta.get("deadband_N")
+    if db is not None:
+        for level in sorted(set(np.atleast_1d(np.abs(np.asarray(db, dtype=float))).tolist())):
+            for s in (1, -1):
+                ax.axhline(s * level, color="grey", ls=":", lw=0.8)
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel(f"MPC output u_opt ({_unit(result.input_units[0], 'N')})")
+    ax.set_title(_title(result, "MPC output"))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_actuator(result) -> Figure:
+    """Forces actually applied (ON-OFF actuator response), one panel per thruster (Fig. 6 / 10)."""
+    fig, axes = _new_figure(result.nu, figsize=(7.0, 1.2 + 1.8 * result.nu))
+    tp = result.t_profile
+    tt = np.append(tp, result.t_final) if tp.size else tp
+    for i, ax in enumerate(axes):
+        y = result.u_profile[:, i]
+        y = np.append(y, y[-1]) if y.size else y
+        ax.step(tt, y, where="post", color=f"C{i}", lw=0.9)
+        ax.fill_between(tt, y, step="post", color=f"C{i}", alpha=0.25)
+        ax.set_ylabel(f"{result.input_names[i]} ({_unit(result.input_units[i], 'N')})")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(_input_label(result, i), fontsize="small", loc="left")
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(_title(result, "applied thrust (actuator response)"))
+    return fig
+
+
+def plot_residual(result) -> Figure:
+    """Optimality residual ||F|| over time, log scale."""
+    fig, (ax,) = _new_figure()
+    r = np.asarray(result.residual, dtype=float)
+    ok = np.isfinite(r) & (r > 0)
+    if ok.any():
+        ax.semilogy(result.t[ok], r[ok], lw=0.9)
+    else:
+        ax.text(0.5, 0.5, "no residual recorded", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("optimality residual ||F|| (-)")
+    ax.set_title(_title(result, "C/GMRES residual"))
+    ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
+_MAKERS = {
+    "positions": plot_positions,
+    "velocities": plot_velocities,
+    "u_mpc": plot_u_mpc,
+    "actuator": plot_actuator,
+    "residual": plot_residual,
+}
+
+
+def _which(which) -> list[str]:
+    names = list(FIGURES) if which is None else [which] if isinstance(which, str) else list(which)
+    bad = [w for w in names if w not in _MAKERS]
+    if bad:
+        raise ValueError(f"which: expected names from {list(FIGURES)}, got {bad}")
+    return names
+
+
+def make_figures(result, which: Sequence[str] | None = None) -> dict[str, Figure]:
+    """Build the figures; returns ``{name: Figure}`` in the order of :data:`FIGURES`."""
+    return {name: _MAKERS[name](result) for name in _which(which)}
+
+
+def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None = None,
+                 dpi: int = 150) -> list[Path]:
+    """Draw and save one PNG per figure: ``out_dir/<prefix><name>.png``.
+
+    Parameters
+    ----------
+    result : spacempc.result.Result
+    out_dir : str or os.PathLike
+        Created if missing.
+    prefix : str
+        File-name prefix.
+    which : sequence of str, optional
+        Subset of :data:`FIGURES`.
+    dpi : int
+        Resolution (dots per inch).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in the order of :data:`FIGURES`.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, fig in make_figures(result, which).items():
+        p = out / f"{prefix}{name}.png"
+        fig.savefig(p, dpi=dpi)
+        paths.append(p)
+    return paths
