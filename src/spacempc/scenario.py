@@ -630,7 +630,7 @@ def _parse_toml_bytes(raw: bytes, source: str) -> dict:
 def _parse_toml_text(text: str, source: str) -> dict:
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
+    except ValueError as e:  # TOMLDecodeError carries "(at line L, column C)"
         raise ScenarioError(f"invalid TOML: {e}", source=source) from None
 
 
@@ -638,8 +638,8 @@ def _parse_toml_text(text: str, source: str) -> dict:
 # Overrides
 # ----------------------------------------------------------------------------------------------
 
-_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z_][A-Za-z0-9_\-]*)+$")
-_BARE_RE = re.compile(r"^[^\s\"'\[\]{},=#]+$")
+_KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z_][A-Za-z0-9_\-]*)+")
+_BARE_RE = re.compile(r"[^\s\"'\[\]{},=#]+")
 
 
 def parse_override(item: str) -> tuple[str, Any]:
@@ -651,13 +651,13 @@ def parse_override(item: str) -> tuple[str, Any]:
     if not isinstance(item, str):
         raise ScenarioError(f"expected a string KEY=VALUE, got {_show(item)}", source="--set")
     if "=" not in item:
-        raise ScenarioError(f"expected KEY=VALUE (e.g. solver.N=100), got {item!r}", source="--set")
+        raise ScenarioError(f"expected KEY=VALUE (e.g. solver.N=100), got {_clip(item)!r}", source="--set")
     key, value = item.split("=", 1)
     key = key.strip()
     value = value.strip()
-    if not _KEY_RE.match(key):
+    if not _KEY_RE.fullmatch(key):
         raise ScenarioError(
-            f"expected a dotted key section.key (e.g. solver.N), got {key!r}", source="--set"
+            f"expected a dotted key section.key (e.g. solver.N), got {_clip(key)!r}", source="--set"
         )
     if value == "":
         raise ScenarioError("missing value after '='", key=key, source="--set")
@@ -666,12 +666,12 @@ def parse_override(item: str) -> tuple[str, Any]:
         if set(parsed) != {"v"}:
             raise tomllib.TOMLDecodeError("trailing text")
         return key, parsed["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # TOMLDecodeError, or an integer beyond Python's digit limit
         pass
-    if _BARE_RE.match(value):
+    if _BARE_RE.fullmatch(value):
         return key, value
     raise ScenarioError(
-        f"cannot parse value {value!r} as a TOML literal (numbers 1e-6, lists [1, 2], "
+        f"cannot parse value {_clip(value)!r} as a TOML literal (numbers 1e-6, lists [1, 2], "
         f'strings "text")',
         key=key,
         source="--set",
@@ -737,7 +737,7 @@ def _show(value: Any) -> str:
     if isinstance(value, bool):
         return f"boolean {str(value).lower()}"
     if isinstance(value, str):
-        return f"string {value!r}"
+        return f"string {_clip(value)!r}"
     if isinstance(value, float):
         return _fmt_float(value)
     if isinstance(value, int):
@@ -748,6 +748,10 @@ def _show(value: Any) -> str:
         text = "[" + ", ".join(_show(v) if not isinstance(v, str) else repr(v) for v in value) + "]"
         return text if len(text) <= 80 else text[:77] + "...]"
     return f"{type(value).__name__} {value!s}"
+
+
+def _clip(text: str, n: int = 60) -> str:
+    return text if len(text) <= n else text[: n - 3] + "..."
 
 
 def _fmt_float(v: float) -> str:
@@ -762,10 +766,18 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _to_float(v: Any, key: str, what: str = "") -> float:
+    try:
+        return float(v)
+    except OverflowError:
+        raise ScenarioError(f"{what}expected a finite number, got an integer beyond the float "
+                            "range", key=key) from None
+
+
 def _check_scalar(f: _Field, key: str, v: Any) -> float:
     if not _is_number(v):
         raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
-    v = float(v)
+    v = _to_float(v, key)
     if not math.isfinite(v):
         raise ScenarioError(f"expected a finite number, got {_fmt_float(v)}", key=key)
     _check_range(f, key, v, v)
@@ -797,7 +809,7 @@ def _check_value(f: _Field, key: str, v: Any, kind: ModelKind | None) -> Any:
             raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
         if f.choices is not None and v not in f.choices:
             raise ScenarioError(
-                f"expected {f.expected()}, got {v!r}{_suggest(v, f.choices)}", key=key
+                f"expected {f.expected()}, got {_clip(v)!r}{_suggest(v, f.choices)}", key=key
             )
         return v
     if f.type == "zeta":
@@ -821,7 +833,7 @@ def _check_value(f: _Field, key: str, v: Any, kind: ModelKind | None) -> Any:
         for i, e in enumerate(v):
             if not _is_number(e):
                 raise ScenarioError(f"element {i}: expected a number, got {_show(e)}", key=key)
-            e = float(e)
+            e = _to_float(e, key, f"element {i}: ")
             if not math.isfinite(e):
                 raise ScenarioError(f"element {i}: expected a finite number, got {_fmt_float(e)}",
                                     key=key)
@@ -1283,6 +1295,10 @@ def save_run(result, built: Built, out_dir: str | os.PathLike, *, figures: bool 
         result.save(out, task=built.task, extra_files=extra, figures=figures, overwrite=True)
     except OSError as e:
         raise OutputError(f"--out {out_dir}: cannot write the result: {e.strerror or e}") from None
+    try:
+        os.chmod(out, 0o777 & ~_umask())  # the temporary directory was created 0700
+    except OSError:  # pragma: no cover
+        pass
     return result.metrics(built.task)
 
 
