@@ -167,7 +167,7 @@ def _derive(ocp: OCP) -> _Derived:
     body: list[str] = []
 
     def kernel(sig: str, outputs, ret: sp.Expr | None = None):
-        body.append("@njit(cache=True, fastmath=FASTMATH)")
+        body.append("@njit(cache=True, fastmath=FASTMATH, inline=\"always\")")
         body.append(f"def {sig}:")
         if ret is not None:
             lines = _lines_for([("_r", [("0", ret)])], subs)

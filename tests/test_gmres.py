@@ -1,0 +1,59 @@
+"""GMRES against numpy.linalg.solve, and its happy-breakdown behaviour."""
+
+import numpy as np
+import pytest
+
+from spacempc.solver import gmres
+
+
+@pytest.mark.parametrize("n", [1, 3, 10, 40])
+def test_full_krylov_equals_direct_solve(n):
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n)) + n * np.eye(n)
+    b = rng.normal(size=n)
+    x, k, res = gmres(A, b, x0=rng.normal(size=n), kmax=n)
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-10)
+    assert k <= n
+    assert res < 1e-8 * np.linalg.norm(b)
+
+
+def test_truncated_gmres_reduces_residual_monotonically():
+    rng = np.random.default_rng(1)
+    n = 30
+    A = rng.normal(size=(n, n)) + 8 * np.eye(n)
+    b = rng.normal(size=n)
+    res = [np.linalg.norm(b - A @ gmres(A, b, kmax=k)[0]) for k in range(1, 10)]
+    assert all(r2 <= r1 + 1e-12 for r1, r2 in zip(res, res[1:]))
+    # the reported residual is the true one
+    x, k, r = gmres(A, b, kmax=5)
+    assert r == pytest.approx(np.linalg.norm(b - A @ x), rel=1e-8)
+
+
+def test_happy_breakdown_gives_exact_solution_without_nan():
+    # b lies in a 2-dimensional invariant subspace of A: GMRES must stop after 2 vectors.
+    A = np.diag([2.0, 3.0, 5.0, 7.0])
+    b = np.array([1.0, 1.0, 0.0, 0.0])
+    x, k, r = gmres(A, b, kmax=4)
+    assert k == 2
+    np.testing.assert_allclose(x, [0.5, 1 / 3, 0.0, 0.0], atol=1e-14)
+    assert np.all(np.isfinite(x))
+
+
+def test_zero_initial_residual_returns_guess():
+    A = np.array([[2.0, 1.0], [0.0, 1.0]])
+    x0 = np.array([1.0, -1.0])
+    x, k, r = gmres(A, A @ x0, x0=x0, kmax=2)
+    assert k == 0 and r == 0.0
+    np.testing.assert_array_equal(x, x0)
+
+
+def test_matrix_free_operator_and_bad_arguments():
+    A = np.array([[4.0, 1.0], [2.0, 3.0]])
+    x, k, r = gmres(lambda v: A @ v, np.array([1.0, 2.0]))
+    np.testing.assert_allclose(A @ x, [1.0, 2.0])
+    with pytest.raises(ValueError, match="kmax"):
+        gmres(A, np.ones(2), kmax=0)
+    with pytest.raises(ValueError, match="x0"):
+        gmres(A, np.ones(2), x0=np.ones(3))
+    with pytest.raises(ValueError, match="matrix"):
+        gmres(np.ones((3, 3)), np.ones(2))
