@@ -609,7 +609,8 @@ def from_dict(data: Mapping[str, Any], overrides: Iterable[str] = (), *, source:
     try:
         return _validate(data, default_name=name, source=source)
     except ScenarioError as e:
-        if e.key and (e.key in keys or any(e.key.startswith(k + ".") for k in keys)):
+        if e.key and any(e.key == k or e.key.startswith(k + ".") or k.startswith(e.key + ".")
+                         for k in keys):
             raise e.with_source("--set") from None
         raise e.with_source(source) from None
 
@@ -777,10 +778,10 @@ def _to_float(v: Any, key: str, what: str = "") -> float:
 def _check_scalar(f: _Field, key: str, v: Any) -> float:
     if not _is_number(v):
         raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
-    v = _to_float(v, key)
+    given, v = v, _to_float(v, key)
     if not math.isfinite(v):
         raise ScenarioError(f"expected a finite number, got {_fmt_float(v)}", key=key)
-    _check_range(f, key, v, v)
+    _check_range(f, key, v, given)
     return v
 
 
