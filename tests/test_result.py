@@ -262,3 +262,15 @@ def test_plotting_never_imports_pyplot(tmp_path):
         "assert 'matplotlib.pyplot' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_save_load_round_trip(tmp_path):
+    r = rigid_like()
+    r.meta.update({"x_target": [10.0, 0.0], "scenario": "hm"})
+    back = Result.load(r.save(tmp_path / "run"))
+    for name in ("t", "x", "u_mpc", "u", "u_profile", "residual", "iterations", "update_time_s", "x_final"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(r, name), err_msg=name)
+    assert back.dt == r.dt and back.state_units == r.state_units and back.meta["scenario"] == "hm"
+    assert back.metrics() == r.metrics()
+    with pytest.raises(FileNotFoundError, match="out_dir"):
+        Result.load(tmp_path / "nothing")

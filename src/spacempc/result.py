@@ -535,6 +535,45 @@ class Result:
             raise
         return out
 
+    @classmethod
+    def load(cls, out_dir) -> "Result":
+        """Read a result written by :meth:`save` (``trajectory.csv``, ``meta.json``, and
+        ``final_state.csv`` / ``u_profile.csv`` where present).
+
+        Values saved as ``null`` / empty fields come back as NaN.
+
+        Examples
+        --------
+        >>> r = Result.load("out/direct")       # doctest: +SKIP
+        >>> r.plot("out/direct/replot")          # doctest: +SKIP
+        """
+        import pandas as pd
+
+        d = Path(out_dir)
+        for name in ("trajectory.csv", "meta.json"):
+            if not (d / name).is_file():
+                raise FileNotFoundError(f"out_dir: expected a saved result with {name}, not found in {d}")
+        info = json.loads((d / "meta.json").read_text(encoding="utf-8"))
+        df = pd.read_csv(d / "trajectory.csv")
+        sn, inn = info["state_names"], info["input_names"]
+        prof_path = d / "u_profile.csv"
+        u = df[inn].to_numpy(float)
+        prof = pd.read_csv(prof_path)[inn].to_numpy(float) if prof_path.is_file() else u
+        xf = None
+        if (d / "final_state.csv").is_file():
+            xf = pd.read_csv(d / "final_state.csv")[sn].to_numpy(float)[0]
+
+        def nanify(v):
+            return [np.nan if e is None else e for e in v] if isinstance(v, list) else v
+
+        meta = {k: nanify(v) for k, v in (info.get("meta") or {}).items()}
+        return cls(t=df["t"].to_numpy(float), x=df[sn].to_numpy(float),
+                   u_mpc=df[[f"{n}_mpc" for n in inn]].to_numpy(float), u=u, u_profile=prof,
+                   residual=df["residual"].to_numpy(float), iterations=df["iterations"].to_numpy(int),
+                   update_time_s=df["update_time_s"].to_numpy(float), state_names=sn, input_names=inn,
+                   state_units=info["state_units"], input_units=info["input_units"], dt=info["dt"],
+                   x_final=xf, meta=meta)
+
     def _write_into(self, d: Path, task, extra_files, figures) -> None:
         df = self.to_dataframe()
         df.to_csv(d / "trajectory.csv", index=False, float_format="%.17g", na_rep="")
