@@ -487,7 +487,7 @@ def test_unimplemented_shooting_is_a_scenario_error():
     try:
         sc.build(s)
     except ScenarioError as e:
-        assert "solver.shooting" in str(e)
+        assert str(e).startswith("--set: solver.shooting: ")
     # (once multiple shooting exists, building simply succeeds)
 
 

@@ -464,6 +464,11 @@ class Scenario:
     plant: Plant
     simulation: Simulation
     source: str | None = field(default=None, compare=False, repr=False)
+    overridden: frozenset[str] = field(default=frozenset(), compare=False, repr=False)
+
+    def source_of(self, key: str) -> str | None:
+        """``"--set"`` if ``key`` was given by an override, else the file / built-in name."""
+        return "--set" if key in self.overridden else self.source
 
     # -- derived values ---------------------------------------------------------------------
     @property
@@ -511,8 +516,10 @@ class Scenario:
 
     def with_overrides(self, overrides: Iterable[str]) -> "Scenario":
         """A new scenario with ``section.key=value`` overrides applied (see :func:`apply_overrides`)."""
+        overrides = list(overrides)
         data = apply_overrides(self.to_dict(), overrides)
-        return from_dict(data, source=self.source, overridden=_override_keys(overrides))
+        return from_dict(data, source=self.source,
+                         overridden=self.overridden | _override_keys(overrides))
 
     def replace(self, **sections: Mapping[str, Any]) -> "Scenario":
         """A new scenario with some keys changed, e.g. ``s.replace(solver={"N": 100})``."""
@@ -607,7 +614,8 @@ def from_dict(data: Mapping[str, Any], overrides: Iterable[str] = (), *, source:
         data = apply_overrides(data, overrides)
     keys = set(overridden) | _override_keys(overrides)
     try:
-        return _validate(data, default_name=name, source=source)
+        out = _validate(data, default_name=name, source=source)
+        return dataclasses.replace(out, source=source, overridden=frozenset(keys))
     except ScenarioError as e:
         if e.key and any(e.key == k or e.key.startswith(k + ".") or k.startswith(e.key + ".")
                          for k in keys):
@@ -1112,7 +1120,8 @@ def build_controller(scenario: Scenario, ocp=None):
             return CGMRES(ocp, build_horizon(scenario), build_settings(scenario))
         except NotImplementedError as e:
             key = "solver.shooting" if scenario.solver.shooting != "single" else "solver.derivatives"
-            raise ScenarioError(f"not available yet: {e}", key=key, source=scenario.source) from e
+            raise ScenarioError(f"not available yet: {e}", key=key,
+                                source=scenario.source_of(key)) from e
     raise ScenarioError(f"no controller {scenario.solver.kind!r}", key="solver.kind")  # pragma: no cover
 
 
@@ -1217,13 +1226,20 @@ def check_output_dir(out_dir: str | os.PathLike) -> Path:
                     "refusing to replace it (choose a new or empty directory)"
                 )
         parent = out.parent
+        for anc in (parent, *parent.parents):
+            if anc.exists():
+                if not anc.is_dir():
+                    raise OutputError(f"--out {out_dir}: {anc} is a file, not a directory")
+                break
         parent.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=f".{out.name}.probe-", dir=parent)  # really writable?
+        os.rmdir(probe)
     except OutputError:
         raise
+    except PermissionError:
+        raise OutputError(f"--out {out_dir}: {out.parent} is not writable") from None
     except OSError as e:
-        raise OutputError(f"--out {out_dir}: {e.strerror or e}") from None
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out_dir}: {parent} is not writable")
+        raise OutputError(f"--out {out_dir}: cannot write in {out.parent}: {e.strerror or e}") from None
     return out
 
 
