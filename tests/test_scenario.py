@@ -497,3 +497,10 @@ def test_run_scenario_short():
     assert r.x.shape == (20, 2)
     m = r.metrics(sc.build_task(sc.load("direct")))
     assert m["completed"] is True
+
+
+def test_bare_file_name_in_cwd(tmp_path, monkeypatch):
+    (tmp_path / "myscenario").write_text(sc.load("direct", ["solver.N=9"]).to_toml())
+    monkeypatch.chdir(tmp_path)
+    assert sc.load("myscenario").solver.N == 9
+    assert sc.load("direct").solver.N == 50  # a built-in name still means the built-in

@@ -290,8 +290,8 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
     ),
     "solver": (
         _Field("kind", "str", "cgmres", choices=("cgmres",), doc="controller"),
-        _Field("N", "int", 50, lo=1, doc="horizon steps"),
-        _Field("kmax", "int", 5, lo=1, doc="maximum GMRES iterations per update"),
+        _Field("N", "int", 50, lo=1, hi=100_000, doc="horizon steps"),
+        _Field("kmax", "int", 5, lo=1, hi=10_000, doc="maximum GMRES iterations per update"),
         _Field("zeta", "zeta", "1/dt", unit="1/s", lo=0.0, lo_strict=True,
                doc='continuation gain; "1/dt" = 1 / simulation.dt_s'),
         _Field("h", "float", 1e-6, unit="-", lo=0.0, lo_strict=True, hi=1.0, hi_strict=True,
@@ -585,10 +585,12 @@ def load(name_or_path: str | os.PathLike, overrides: Iterable[str] = ()) -> Scen
         except OSError as e:
             raise ScenarioError(f"cannot read: {e.strerror or e}", source=source) from None
         default_name = path.stem
+    elif Path(str(name_or_path)).is_file() and str(name_or_path) not in list_builtin():
+        return load(Path(str(name_or_path)), overrides)
     else:
         name = str(name_or_path)
         res = builtin_path(name)
-        source = f"{name}.toml"
+        source = f"{name} (built-in)"
         raw = res.read_bytes()
         default_name = name
     data = _parse_toml_bytes(raw, source)
