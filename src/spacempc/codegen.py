@@ -22,7 +22,7 @@ Kernels (all arrays float64, ``u`` is one stage ``(u, v, mu)`` of length ``nuc``
 ``fx(t, x, u, p, out)``                     ``f_x`` (nx, nx)
 ``fu(t, x, u, p, out)``                     ``f_u`` (nx, nuc)
 ``hxx, hxu, huu(t, x, u, lmd, p, out)``     second derivatives of ``H``
-``phixx(t, x, p, out)``                     ``phi_xx`` (nx, nx)
+``phixx(t, x, p, out)``, ``phixt``         ``phi_xx`` (nx, nx) and ``phi_xt`` (nx,)
 ``ft(t, x, u, p, out)``, ``hxt, hut``       explicit time derivatives (for ``F_t``)
 ==========================================  =================================================
 """
@@ -144,6 +144,7 @@ def _derive(ocp: OCP) -> _Derived:
     hxx, hxu, huu = hx.jacobian(xv), hx.jacobian(zv), hu.jacobian(zv)
     phixx = phix.jacobian(xv)
     ft, hxt, hut = fvec.diff(ocp.t), hx.diff(ocp.t), hu.diff(ocp.t)
+    phixt = phix.diff(ocp.t)
 
     nx, nuc = ocp.nx, ocp.nuc
     head = [
@@ -157,6 +158,7 @@ def _derive(ocp: OCP) -> _Derived:
         f"NU = {ocp.nu}",
         f"NV = {ocp.nv}",
         f"NC = {ocp.nc}",
+        f"NW = {ocp.nuc - ocp.nu}",
         f"NUC = {nuc}",
         f"NP = {ocp.np}",
         f"NAME = {ocp.name!r}",
@@ -190,6 +192,7 @@ def _derive(ocp: OCP) -> _Derived:
     kernel("hxu(t, x, u, lmd, p, out)", [("out", _mat(hxu))])
     kernel("huu(t, x, u, lmd, p, out)", [("out", _mat(huu))])
     kernel("phixx(t, x, p, out)", [("out", _mat(phixx))])
+    kernel("phixt(t, x, p, out)", [("out", _vec(phixt))])
     kernel("ft(t, x, u, p, out)", [("out", _vec(ft))])
     kernel("hxt(t, x, u, lmd, p, out)", [("out", _vec(hxt))])
     kernel("hut(t, x, u, lmd, p, out)", [("out", _vec(hut))])

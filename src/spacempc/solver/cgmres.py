@@ -51,7 +51,7 @@ def _as_problem(problem) -> CompiledProblem:
 
 
 class CGMRES:
-    """Continuation/GMRES NMPC with single shooting and forward differences.
+    """Continuation/GMRES NMPC (Ohtsuka 2004), single or multiple shooting, FD or exact.
 
     Parameters
     ----------
@@ -66,6 +66,20 @@ class CGMRES:
 
     Notes
     -----
+    Variants (``settings.shooting`` x ``settings.derivatives``):
+
+    * ``single``/``fd`` -- Ohtsuka's original: ``F(U, x, t)`` by one forward and one backward
+      sweep, every Jacobian–vector product by a forward difference of ``F`` with step ``h``.
+    * ``single``/``exact`` -- the same unknowns; the products are exact directional
+      derivatives (forward/backward sensitivity sweeps through generated second derivatives),
+      independent of ``h``.
+    * ``multiple``/``fd`` and ``multiple``/``exact`` -- multiple shooting (Shimizu, Ohtsuka &
+      Diehl 2009): states and costates are unknowns with their own residuals, driven to zero by
+      the same continuation; they, the dummy inputs and the multipliers are condensed out
+      stage by stage so GMRES runs over the inputs ``u`` only (``N * nu`` unknowns). In ``fd``
+      the per-stage directional derivatives and the dummy/multiplier blocks are forward
+      differences of the first-order kernels; in ``exact`` they use the generated Jacobians.
+
     ``update(t, x)`` first computes ``U'`` at ``(t, x)`` and advances the solution to
     ``U(t + dt) = U(t) + dt U'``, then returns the first input ``u_0`` of that *advanced*
     solution: the input to hold over ``[t, t + dt)`` (the same convention as autogenu).
@@ -88,10 +102,6 @@ class CGMRES:
         settings = SolverSettings() if settings is None else settings
         if not isinstance(settings, SolverSettings):
             raise TypeError(f"settings: expected a spacempc.SolverSettings, got {type(settings).__name__}")
-        if settings.shooting != "single" or settings.derivatives != "fd":
-            raise NotImplementedError(
-                f"CGMRES implements shooting='single', derivatives='fd'; got {settings.shooting!r}, {settings.derivatives!r}"
-            )
         self.horizon = horizon
         self.settings = settings
         self.p = self.problem.params(params or {})
@@ -100,6 +110,10 @@ class CGMRES:
         self.state_names, self.input_names = ocp.state_names, ocp.input_names
         self.input_lower, self.input_upper = ocp.input_lower, ocp.input_upper
         self._core = self.problem.core("cgmres")
+        self._linear = self.problem.core("linear")
+        self._multiple = settings.shooting == "multiple"
+        self._mode = 0 if settings.derivatives == "exact" else 1
+        self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
         self._cfg = np.array(
             [horizon.T_f, horizon.alpha, settings.h, settings.zeta_value, settings.dt, settings.breakdown_tol]
         )
@@ -122,16 +136,26 @@ class CGMRES:
 
     def _allocate(self, N: int, kmax: int, U: np.ndarray | None = None, dU: np.ndarray | None = None):
         n = N * self.nuc
+        nk = N * self.nu if self._multiple else n  # GMRES dimension
         self._N, self._kmax = N, kmax
         self.U = np.zeros(n) if U is None else U
         self.dU = np.zeros(n) if dU is None else dU
-        self._X = np.zeros((N + 1, self.nx))
+        self._X = np.zeros((N + 1, self.nx))  # scratch of the single-shooting sweeps
         self._LMD = np.zeros((N + 1, self.nx))
-        self._V = np.zeros((kmax + 1, n))
+        self.X = np.zeros((N + 1, self.nx))  # multiple shooting: independent states, costates
+        self.LMD = np.zeros((N + 1, self.nx))
+        self._V = np.zeros((kmax + 1, nk))
         self._Hm = np.zeros((kmax + 1, kmax))
         self._vecs = np.zeros((5, n))
         self._small = np.zeros((4, kmax + 1))
         self._xs = np.zeros((3, self.nx))
+        self._D = np.zeros((2, N + 1, self.nx))
+        self._W = np.zeros(0)
+        if self._variant == "linear":
+            self._W = np.zeros(self._linear.workspace_size(N))
+            used = self._linear.carve(self._W, N)[1]
+            if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
+                raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")
 
     def set_grid(self, N: int | None = None, kmax: int | None = None) -> None:
         """Change the horizon grid ``N`` and/or GMRES size ``kmax`` at run time (no recompiling).
@@ -154,6 +178,12 @@ class CGMRES:
 
             U, dU = resample(U), resample(dU)
         self._allocate(N, kmax, U, dU)
+        if self._multiple and self.initialised:
+            self._sync(self._t_last, self._x_last)
+
+    def _sync(self, t, x) -> None:
+        """Multiple shooting: states and costates from the single-shooting prediction of ``U``."""
+        self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self.p, self._cfg, self._xs[2], self._vecs[0])
 
     # ------------------------------------------------------------------ solving
     def _check_x(self, x) -> np.ndarray:
@@ -187,10 +217,13 @@ class CGMRES:
         self.U[:] = np.tile(z, self._N)
         self.dU[:] = 0.0
         self.initialised = True
+        self._t_last, self._x_last = float(t), x.copy()
         if solve is None:
             solve = self.horizon(float(t)) > 0.0
         if solve:
             self.solve(t, x)
+        elif self._multiple:
+            self._sync(t, x)
 
     def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
@@ -210,6 +243,8 @@ class CGMRES:
             r, _ = core.newton_step(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
             if r <= tol or not np.isfinite(r):
                 break
+        if self._multiple:
+            self._sync(t, x)
         return float(self.residual(t, x))
 
     def update(self, t: float, x) -> np.ndarray:
@@ -224,10 +259,17 @@ class CGMRES:
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.nx,):
             self._check_x(x)
-        res, k = self._core.update(
-            float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
-        )
+        if self._variant == "fd":
+            res, k = self._core.update(
+                float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
+            )
+        else:
+            res, k = self._core.update_linear(
+                float(t), x, self.U, self.dU, self.X, self.LMD, self._D, self.p, self._cfg, self._W,
+                self._V, self._Hm, self._vecs, self._small, self._xs, self._mode, int(self._multiple),
+            )
         u = self.U[: self.nu].copy()
+        self._t_last, self._x_last = t, x
         st = self.stats
         st.residual = res
         st.iterations = k
@@ -247,11 +289,16 @@ class CGMRES:
         return self.U.reshape(self._N, self.nuc)
 
     def predicted_states(self, t: float, x) -> np.ndarray:
-        """States predicted along the horizon by the current solution, ``(N + 1, nx)``."""
+        """States along the horizon, ``(N + 1, nx)``: predicted from ``U`` (single shooting) or
+        the solver's own state unknowns (multiple shooting)."""
+        if self._multiple:
+            return self.X.copy()
         self.residual(t, x)
         return self._X.copy()
 
     def predicted_costates(self, t: float, x) -> np.ndarray:
-        """Costates ``lmd_0..lmd_N`` of the current solution, ``(N + 1, nx)``."""
+        """Costates ``lmd_0..lmd_N``, ``(N + 1, nx)`` (see :meth:`predicted_states`)."""
+        if self._multiple:
+            return self.LMD.copy()
         self.residual(t, x)
         return self._LMD.copy()

@@ -14,7 +14,8 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine
 
-from .problem import NUC, NX, f
+from .linear import base_values, carve, linearize, sweep
+from .problem import NU, NUC, NX, f
 from .shooting import F
 
 
@@ -24,6 +25,14 @@ def horizon_length(t, T_f, alpha):
     if alpha > 0.0:
         return T_f * (1.0 - math.exp(-alpha * t))
     return T_f
+
+
+@njit(cache=True)
+def horizon_rate(t, T_f, alpha):
+    """dT/dt of :func:`horizon_length`, 1 (s/s)."""
+    if alpha > 0.0:
+        return T_f * alpha * math.exp(-alpha * t)
+    return 0.0
 
 
 @njit(cache=True)
@@ -140,3 +149,104 @@ def residual(t, x, U, p, cfg, X, LMD, vecs, xs):
     T = horizon_length(t, cfg[0], cfg[1])
     F(U, x, t, T, p, X, LMD, xs[2], vecs[0])
     return norm(vecs[0])
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mode, multiple):
+    """Advance ``U`` (and, for multiple shooting, ``X``, ``LMD``) from ``t`` to ``t + dt``.
+
+    The continuation ``d/dt (optimality conditions) = -zeta (conditions)`` is linearised by
+    :func:`linear.sweep`: ``mode`` 0 exact (generated second derivatives), 1 finite differences.
+    Single shooting (``multiple == 0``) runs GMRES over all stage rows ``(u, v, mu)``; multiple
+    shooting carries independent ``X``, ``LMD`` and condenses the dummies and multipliers, so
+    GMRES runs over the inputs ``u`` only. ``D`` is scratch ``(2, N + 1, NX)``.
+
+    Returns ``(residual, Krylov vectors used)``: ``||H_z||`` for single shooting, and
+    ``sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2)`` for multiple shooting.
+    """
+    T_f = cfg[0]
+    alpha = cfg[1]
+    h = cfg[2]
+    zeta = cfg[3]
+    dt = cfg[4]
+    tol = cfg[5]
+    N = U.shape[0] // NUC
+    ws, _ = carve(W, N)
+    RU, RX, RL = ws[10], ws[11], ws[12]
+    T = horizon_length(t, T_f, alpha)
+    Tdot = horizon_rate(t, T_f, alpha)
+    condense = multiple != 0
+    cs = 1.0 if condense else 0.0
+    nk = N * NU if condense else N * NUC
+    dX = D[0]
+    dL = D[1]
+    dZ = vecs[2].reshape((N, NUC))
+    if condense:
+        for j in range(NX):
+            X[0, j] = x[j]
+    else:
+        F(U, x, t, T, p, X, LMD, xs[2], vecs[0])
+    base_values(t, T, U, X, LMD, p, ws, condense)
+    linearize(t, T, U, X, LMD, p, ws, mode, condense, h)
+    dx0 = xs[0]
+    zero = xs[1]
+    f(t, x, U[0:NUC], p, dx0)
+    for j in range(NX):
+        zero[j] = 0.0
+    du = vecs[3][:nk]
+    if condense:
+        for i in range(N):
+            for k in range(NU):
+                du[i * NU + k] = dU[i * NUC + k]
+    else:
+        for i in range(nk):
+            du[i] = dU[i]
+    r = vecs[1][:nk]
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, r)
+    for i in range(nk):
+        r[i] = -r[i]
+    # GMRES(kmax) on A v = sweep(v; no forcing), warm-started at the previous rate
+    kmax = V.shape[0] - 1
+    cg = small[0]
+    sn = small[1]
+    g = small[2]
+    y = small[3]
+    w = vecs[4][:nk]
+    beta = norm(r)
+    m = 0
+    if beta > 0.0 and math.isfinite(beta):
+        inv = 1.0 / beta
+        for i in range(nk):
+            V[0, i] = r[i] * inv
+        g[0] = beta
+        for k in range(kmax):
+            sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, w)
+            m = k + 1
+            if arnoldi_givens(V, Hm, cg, sn, g, k, w, tol * beta):
+                break
+        gmres_combine(V, Hm, g, m, y, du)
+    # the rates of every unknown along the solved input rate
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, w)
+    res2 = 0.0
+    for i in range(N):
+        for k in range(NUC):
+            res2 += RU[i, k] * RU[i, k]
+            dU[i * NUC + k] = dZ[i, k]
+            U[i * NUC + k] += dt * dZ[i, k]
+    if condense:
+        for i in range(N):
+            for j in range(NX):
+                res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
+        for i in range(N + 1):
+            for j in range(NX):
+                X[i, j] += dt * dX[i, j]
+                LMD[i, j] += dt * dL[i, j]
+    return math.sqrt(res2), m
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sync_trajectories(t, x, U, X, LMD, p, cfg, fbuf, out):
+    """Set ``X``, ``LMD`` to the single-shooting prediction of ``U`` (multiple-shooting start)."""
+    T = horizon_length(t, cfg[0], cfg[1])
+    F(U, x, t, T, p, X, LMD, fbuf, out)
+    return norm(out)
