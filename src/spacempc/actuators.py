@@ -15,6 +15,21 @@ Ideal
     Passes the continuous input through, optionally clipped to a box.
 OnOffDeadband
     The paper's ON-OFF thruster with a deadband (SPEC section 3, eq. 4-5), per thruster.
+Schmitt
+    ON-OFF thruster with hysteresis: separate switch-on and switch-off levels.
+PWPF
+    Pulse-width pulse-frequency modulator: first-order filter of the error between command and
+    output, followed by a Schmitt trigger.
+PWM
+    Pulse-width modulator: opens the valve for a fraction ``u/u_max`` of each sampling period
+    (``substeps`` slots per period).
+SignedToPair
+    Controller adapter: one signed force per axis mapped onto the +x / -x thruster pair, so the
+    two can never be commanded together.
+
+Every modulator carries an optional minimum on-time (minimum impulse bit) and minimum off-time
+(``min_on_s``, ``min_off_s`` of :class:`Actuator`), enforced on the applied profile, and a
+specific impulse ``isp_s`` for :func:`propellant_kg` (``m_p = impulse / (Isp g0)``).
 
 Writing a new modulator
 -----------------------
@@ -47,7 +62,47 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Actuator", "Ideal", "OnOffDeadband"]
+__all__ = ["Actuator", "Ideal", "OnOffDeadband", "Schmitt", "PWPF", "PWM", "SignedToPair",
+           "G0_M_PER_S2", "propellant_kg", "pwpf_duty_cycle"]
+
+#: Standard gravity g0 (m/s^2), for propellant mass from impulse and specific impulse.
+G0_M_PER_S2 = 9.80665
+
+
+def propellant_kg(impulse_Ns: float, isp_s: float) -> float:
+    """Propellant mass (kg) for a total impulse: ``m_p = impulse / (Isp g0)``.
+
+    Parameters
+    ----------
+    impulse_Ns : float
+        Total impulse delivered (N s), >= 0.
+    isp_s : float
+        Specific impulse (s), > 0.
+
+    Returns
+    -------
+    float
+        Propellant mass (kg).
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-finite impulse or a non-positive specific impulse.
+
+    Examples
+    --------
+    >>> round(propellant_kg(980.665, 100.0), 12)
+    1.0
+    """
+    try:
+        imp, isp = float(impulse_Ns), float(isp_s)
+    except (TypeError, ValueError):
+        raise ValueError(f"impulse_Ns, isp_s: expected numbers, got {impulse_Ns!r}, {isp_s!r}") from None
+    if not (math.isfinite(imp) and imp >= 0.0):
+        raise ValueError(f"impulse_Ns: expected a finite impulse >= 0 N s, got {impulse_Ns!r}")
+    if not (math.isfinite(isp) and isp > 0.0):
+        raise ValueError(f"isp_s: expected a specific impulse > 0 s, got {isp_s!r}")
+    return imp / (isp * G0_M_PER_S2)
 
 
 def _per_thruster(value, name: str, nu: int | None, *, minimum: float, strict: bool) -> np.ndarray:
@@ -69,6 +124,13 @@ def _per_thruster(value, name: str, nu: int | None, *, minimum: float, strict: b
     return arr
 
 
+def _directions(directions) -> np.ndarray:
+    dirs = np.atleast_1d(np.asarray(directions))
+    if dirs.ndim != 1 or dirs.size == 0 or not np.all(np.isin(dirs, (1, -1))):
+        raise ValueError(f"directions: expected a non-empty sequence of +1/-1, got {directions!r}")
+    return dirs.astype(float)
+
+
 class Actuator:
     """Base class of all actuators (modulators) between controller and plant.
 
@@ -77,6 +139,15 @@ class Actuator:
     nu : int or None
         Number of inputs (thrusters). ``None`` means "set on the first call of :meth:`apply`";
         later calls must then keep that length.
+    min_on_s : float, default 0.0
+        Minimum on-time of each valve (s), >= 0: once a thruster fires it stays on at least this
+        long (the minimum impulse bit is ``u_max * min_on_s``, N s). Enforced on the profile that
+        the subclass returns, slot by slot; a short pulse is extended, never dropped.
+    min_off_s : float, default 0.0
+        Minimum off-time (s), >= 0: once a thruster has fired and closed it stays closed at least
+        this long. Requests to fire earlier are ignored.
+    isp_s : float or None, default None
+        Specific impulse of the thrusters (s), > 0, for :meth:`propellant_kg`; ``None``: unknown.
 
     Attributes
     ----------
@@ -87,6 +158,10 @@ class Actuator:
         Number of inputs, once known.
     last_profile : numpy.ndarray or None
         The profile returned by the last :meth:`apply`, shape ``(substeps, nu)`` (N).
+    min_on_s, min_off_s : float
+        The timing constraints (s).
+    isp_s : float or None
+        Specific impulse (s).
 
     Notes
     -----
@@ -99,13 +174,19 @@ class Actuator:
 
     substeps: int = 1
 
-    def __init__(self, nu: int | None = None):
+    def __init__(self, nu: int | None = None, *, min_on_s: float = 0.0, min_off_s: float = 0.0,
+                 isp_s: float | None = None):
         if nu is not None and (isinstance(nu, bool) or not isinstance(nu, (int, np.integer)) or nu < 1):
             raise ValueError(f"nu: expected a positive integer or None, got {nu!r}")
         self.nu = None if nu is None else int(nu)
         self._fixed_nu = self.nu
         self.last_profile: np.ndarray | None = None
         self._t_last: float | None = None
+        self.min_on_s = float(_per_thruster(min_on_s, "min_on_s", 1, minimum=0.0, strict=False)[0])
+        self.min_off_s = float(_per_thruster(min_off_s, "min_off_s", 1, minimum=0.0, strict=False)[0])
+        self.isp_s = None if isp_s is None else float(
+            _per_thruster(isp_s, "isp_s", 1, minimum=0.0, strict=True)[0])
+        self._timing_reset()
 
     # -- public -----------------------------------------------------------------------------
     def reset(self) -> None:
@@ -113,7 +194,20 @@ class Actuator:
         self.last_profile = None
         self._t_last = None
         self.nu = self._fixed_nu
+        self._timing_reset()
         self._reset()
+
+    def propellant_kg(self, impulse_Ns: float) -> float:
+        """Propellant mass (kg) for ``impulse_Ns`` (N s) at this actuator's ``isp_s``.
+
+        Raises
+        ------
+        ValueError
+            If ``isp_s`` is not set, or for a bad impulse (see :func:`propellant_kg`).
+        """
+        if self.isp_s is None:
+            raise ValueError(f"isp_s: not set on {type(self).__name__}; pass isp_s=... (s)")
+        return propellant_kg(impulse_Ns, self.isp_s)
 
     def apply(self, t: float, u_mpc, dt: float) -> np.ndarray:
         """Map the controller input held over ``[t, t + dt)`` to a force profile.
@@ -167,6 +261,8 @@ class Actuator:
             )
         if not np.all(np.isfinite(profile)):
             raise RuntimeError(f"{type(self).__name__}._apply returned non-finite forces: {profile!r}")
+        if self.min_on_s > 0.0 or self.min_off_s > 0.0:
+            profile = self._enforce_timing(profile, dt / self.substeps)
         self._t_last = t
         self.last_profile = profile
         return profile
@@ -178,6 +274,58 @@ class Actuator:
 
     def _reset(self) -> None:
         """Subclass hook: clear internal state. The default has none."""
+
+    def _timing_reset(self) -> None:
+        self._tm_on: np.ndarray | None = None  # per thruster: currently on?
+        self._tm_elapsed: np.ndarray | None = None  # time in the current state (s)
+        self._tm_force: np.ndarray | None = None  # force held while latched on (N)
+        self._tm_fired: np.ndarray | None = None  # fired at least once?
+
+    def _enforce_timing(self, profile: np.ndarray, h: float) -> np.ndarray:
+        """Apply ``min_on_s`` / ``min_off_s`` to a ``(substeps, nu)`` profile of slots of ``h`` s.
+
+        A thruster that is on stays on (with the force of its last on slot) until it has been on
+        ``min_on_s``; one that has closed stays closed until it has been off ``min_off_s``. State
+        carries over from one sampling period to the next.
+        """
+        nu = profile.shape[1]
+        if self._tm_on is None or self._tm_on.size != nu:
+            self._tm_on = np.zeros(nu, dtype=bool)
+            self._tm_elapsed = np.full(nu, np.inf)
+            self._tm_force = np.zeros(nu)
+            self._tm_fired = np.zeros(nu, dtype=bool)
+        out = profile.copy()
+        eps = 1e-9 * max(h, 1e-300)
+        for j in range(out.shape[0]):
+            for i in range(nu):
+                want = out[j, i] != 0.0
+                on = self._tm_on[i]
+                if on and not want and self._tm_elapsed[i] + eps < self.min_on_s:
+                    out[j, i] = self._tm_force[i]
+                    want = True
+                elif (not on) and want and self._tm_fired[i] and self._tm_elapsed[i] + eps < self.min_off_s:
+                    out[j, i] = 0.0
+                    want = False
+                if want != on:
+                    self._tm_on[i] = want
+                    self._tm_elapsed[i] = h
+                    if want:
+                        self._tm_fired[i] = True
+                else:
+                    self._tm_elapsed[i] += h
+                if want:
+                    self._tm_force[i] = out[j, i]
+        return out
+
+    def _timing_repr(self) -> str:
+        parts = []
+        if self.min_on_s:
+            parts.append(f", min_on_s={self.min_on_s!r}")
+        if self.min_off_s:
+            parts.append(f", min_off_s={self.min_off_s!r}")
+        if self.isp_s is not None:
+            parts.append(f", isp_s={self.isp_s!r}")
+        return "".join(parts)
 
     @staticmethod
     def _check_scalar(value, name: str) -> float:
@@ -264,6 +412,8 @@ class OnOffDeadband(Actuator):
     directions : sequence of {+1, -1}, default (+1, -1)
         Direction of each thruster; its length is the number of inputs ``nu``. The default is the
         paper's: ``u1`` pushes +x, ``u2`` pushes -x.
+    min_on_s, min_off_s, isp_s
+        Timing constraints and specific impulse, see :class:`Actuator`.
 
     Raises
     ------
@@ -280,12 +430,11 @@ class OnOffDeadband(Actuator):
     array([[  0., -20.]])
     """
 
-    def __init__(self, u_max=50.0, deadband=5.0, directions: Sequence[int] = (+1, -1)):
-        dirs = np.atleast_1d(np.asarray(directions))
-        if dirs.ndim != 1 or dirs.size == 0 or not np.all(np.isin(dirs, (1, -1))):
-            raise ValueError(f"directions: expected a non-empty sequence of +1/-1, got {directions!r}")
+    def __init__(self, u_max=50.0, deadband=5.0, directions: Sequence[int] = (+1, -1), *,
+                 min_on_s: float = 0.0, min_off_s: float = 0.0, isp_s: float | None = None):
+        dirs = _directions(directions)
         nu = int(dirs.size)
-        super().__init__(nu=nu)
+        super().__init__(nu=nu, min_on_s=min_on_s, min_off_s=min_off_s, isp_s=isp_s)
         self.directions = dirs.astype(float)
         self.u_max = np.broadcast_to(_per_thruster(u_max, "u_max", nu, minimum=0.0, strict=True), (nu,)).copy()
         self.deadband = np.broadcast_to(
@@ -299,5 +448,302 @@ class OnOffDeadband(Actuator):
     def __repr__(self) -> str:
         return (
             f"OnOffDeadband(u_max={self.u_max.tolist()}, deadband={self.deadband.tolist()}, "
-            f"directions={[int(d) for d in self.directions]})"
+            f"directions={[int(d) for d in self.directions]}{self._timing_repr()})"
         )
+
+
+class _Pair(Actuator):
+    """Shared set-up of the per-thruster ON-OFF modulators: thrust, directions, timing."""
+
+    def __init__(self, u_max, directions, substeps: int, min_on_s, min_off_s, isp_s):
+        dirs = _directions(directions)
+        nu = int(dirs.size)
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps: expected an integer >= 1 (slots per sampling period), got {substeps!r}")
+        self.substeps = int(substeps)
+        super().__init__(nu=nu, min_on_s=min_on_s, min_off_s=min_off_s, isp_s=isp_s)
+        self.directions = dirs
+        self.u_max = np.broadcast_to(_per_thruster(u_max, "u_max", nu, minimum=0.0, strict=True), (nu,)).copy()
+
+    def _vec(self, value, name: str, *, minimum: float = 0.0, strict: bool = False) -> np.ndarray:
+        return np.broadcast_to(_per_thruster(value, name, self.nu, minimum=minimum, strict=strict),
+                               (self.nu,)).copy()
+
+    def _demand(self, u: np.ndarray) -> np.ndarray:
+        """Command along each thruster's direction (N), negative parts cut to 0."""
+        return np.maximum(self.directions * u, 0.0)
+
+
+class Schmitt(_Pair):
+    """ON-OFF thrusters with hysteresis (a Schmitt trigger), one per input.
+
+    With ``a_i = directions[i] * u_i`` the command along thruster ``i``'s direction, thruster
+    ``i`` switches **on** when ``a_i >= on_N[i]`` and **off** when ``a_i < off_N[i]``; between
+    the two levels it keeps its state. ``off_N == on_N`` is the paper's deadband
+    (:class:`OnOffDeadband`). The force ``directions[i] * u_max[i]`` is held over the whole period.
+
+    Parameters
+    ----------
+    u_max : float or sequence of float, default 50.0
+        Thrust when on (N), > 0.
+    on_N : float or sequence of float, default 5.0
+        Switch-on level (N), >= 0.
+    off_N : float or sequence of float, default 2.5
+        Switch-off level (N), 0 <= off_N <= on_N.
+    directions : sequence of {+1, -1}, default (+1, -1)
+    min_on_s, min_off_s, isp_s
+        See :class:`Actuator`.
+
+    Raises
+    ------
+    ValueError
+        For ``off_N > on_N``, or any bad value (named).
+
+    Examples
+    --------
+    >>> act = Schmitt(on_N=5.0, off_N=2.0)
+    >>> [float(act.apply(0.01 * k, [a, 0.0], 0.01)[0, 0]) for k, a in enumerate([4.0, 5.0, 3.0, 1.9])]
+    [0.0, 50.0, 50.0, 0.0]
+    """
+
+    def __init__(self, u_max=50.0, on_N=5.0, off_N=2.5, directions: Sequence[int] = (+1, -1), *,
+                 min_on_s: float = 0.0, min_off_s: float = 0.0, isp_s: float | None = None):
+        super().__init__(u_max, directions, 1, min_on_s, min_off_s, isp_s)
+        self.on_N = self._vec(on_N, "on_N")
+        self.off_N = self._vec(off_N, "off_N")
+        if np.any(self.off_N > self.on_N):
+            raise ValueError(f"off_N: expected values <= on_N = {self.on_N.tolist()} N, got {self.off_N.tolist()}")
+        self._on = np.zeros(self.nu, dtype=bool)
+
+    def _reset(self):
+        self._on = np.zeros(self.nu, dtype=bool)
+
+    def _apply(self, t, u, dt):
+        a = self.directions * u
+        self._on = np.where(a >= self.on_N, True, np.where(a < self.off_N, False, self._on))
+        return np.where(self._on, self.directions * self.u_max, 0.0).reshape(1, -1)
+
+    def __repr__(self) -> str:
+        return (f"Schmitt(u_max={self.u_max.tolist()}, on_N={self.on_N.tolist()}, off_N={self.off_N.tolist()}, "
+                f"directions={[int(d) for d in self.directions]}{self._timing_repr()})")
+
+
+def pwpf_duty_cycle(r: float, gain: float, on: float, off: float) -> float:
+    """Static duty cycle of a PWPF modulator for a constant normalised input ``r`` (analytic).
+
+    With the filter ``tau f' = gain (r - y) - f`` and the Schmitt trigger switching ``y`` from
+    0 to 1 at ``f = on`` and back at ``f = off`` (``0 <= off < on``), the filter output rises
+    during OFF toward ``gain r`` and falls during ON toward ``gain (r - 1)``, so
+
+        T_on  = -tau ln(1 - h / (on - gain (r - 1))),   h = on - off
+        T_off = -tau ln(1 - h / (gain r - off))
+
+    and the duty cycle ``T_on / (T_on + T_off)`` does not depend on ``tau``.
+
+    Parameters
+    ----------
+    r : float
+        Command divided by the thrust ``u_max`` (-).
+    gain, on, off : float
+        Filter gain ``K_m`` and trigger levels (same normalised units as ``r``).
+
+    Returns
+    -------
+    float
+        Duty cycle in [0, 1]: 0 in the dead zone ``r <= on / gain``; 1 only where
+        ``gain (r - 1) >= off`` (the output never switches off), i.e. never for ``r <= 1``.
+
+    Examples
+    --------
+    >>> round(pwpf_duty_cycle(0.5, 4.5, 0.45, 0.15), 4)
+    0.4331
+    """
+    r, gain, on, off = float(r), float(gain), float(on), float(off)
+    if not (gain > 0 and 0 <= off < on):
+        raise ValueError(f"gain, on, off: expected gain > 0 and 0 <= off < on, got {gain}, {on}, {off}")
+    if gain * r <= on:
+        return 0.0
+    if gain * (r - 1.0) >= off:
+        return 1.0
+    h = on - off
+    t_on = -math.log(1.0 - h / (on - gain * (r - 1.0)))
+    t_off = -math.log(1.0 - h / (gain * r - off))
+    return t_on / (t_on + t_off)
+
+
+class PWPF(_Pair):
+    """Pulse-width pulse-frequency modulator, one per thruster.
+
+    Per thruster, with ``r = max(directions[i] u_i, 0) / u_max[i]`` the normalised command and
+    ``y`` in {0, 1} the valve state, a first-order filter of the error
+
+        tau_s f' = gain (r - y) - f
+
+    drives a Schmitt trigger: the valve opens when ``f >= on`` and closes when ``f <= off``.
+    The filter is integrated exactly over each of ``substeps`` slots of the sampling period
+    (``r`` and ``y`` constant over a slot); a switch takes effect at the next slot. For a
+    constant command the duty cycle tends to :func:`pwpf_duty_cycle` (quantised by the slot
+    length ``dt / substeps``), and the mean force is close to the command: PWPF turns a small
+    continuous demand into few, long pulses instead of a sample-rate chatter.
+
+    Parameters
+    ----------
+    u_max : float or sequence of float, default 50.0
+        Thrust when on (N), > 0.
+    gain : float, default 4.5
+        Filter gain ``K_m`` (-), > 0.
+    tau_s : float, default 0.5
+        Filter time constant (s), > 0.
+    on, off : float, default 0.45, 0.15
+        Trigger levels on the filter output (normalised, -), ``0 <= off < on``.
+    directions : sequence of {+1, -1}, default (+1, -1)
+    substeps : int, default 1
+        Slots per sampling period (valve switching resolution).
+    min_on_s, min_off_s, isp_s
+        See :class:`Actuator`.
+
+    Examples
+    --------
+    >>> act = PWPF(tau_s=0.1, substeps=10)
+    >>> prof = np.vstack([act.apply(0.01 * k, [25.0, 0.0], 0.01) for k in range(2000)])
+    >>> round(float(np.mean(prof[:, 0] > 0)), 2)
+    0.43
+    """
+
+    def __init__(self, u_max=50.0, gain: float = 4.5, tau_s: float = 0.5, on: float = 0.45,
+                 off: float = 0.15, directions: Sequence[int] = (+1, -1), substeps: int = 1, *,
+                 min_on_s: float = 0.0, min_off_s: float = 0.0, isp_s: float | None = None):
+        super().__init__(u_max, directions, substeps, min_on_s, min_off_s, isp_s)
+        self.gain = float(_per_thruster(gain, "gain", 1, minimum=0.0, strict=True)[0])
+        self.tau_s = float(_per_thruster(tau_s, "tau_s", 1, minimum=0.0, strict=True)[0])
+        self.on = float(_per_thruster(on, "on", 1, minimum=0.0, strict=False)[0])
+        self.off = float(_per_thruster(off, "off", 1, minimum=0.0, strict=False)[0])
+        if not self.off < self.on:
+            raise ValueError(f"off: expected a level < on = {self.on!r}, got {off!r}")
+        self._reset()
+
+    def _reset(self):
+        self._f = np.zeros(self.nu)
+        self._y = np.zeros(self.nu)
+
+    def _apply(self, t, u, dt):
+        r = self._demand(u) / self.u_max
+        h = dt / self.substeps
+        decay = math.exp(-h / self.tau_s)
+        out = np.empty((self.substeps, self.nu))
+        for j in range(self.substeps):
+            out[j] = self._y * self.directions * self.u_max
+            a = self.gain * (r - self._y)
+            self._f = a + (self._f - a) * decay
+            self._y = np.where(self._f >= self.on, 1.0, np.where(self._f <= self.off, 0.0, self._y))
+        return out
+
+    def __repr__(self) -> str:
+        return (f"PWPF(u_max={self.u_max.tolist()}, gain={self.gain!r}, tau_s={self.tau_s!r}, on={self.on!r}, "
+                f"off={self.off!r}, directions={[int(d) for d in self.directions]}, substeps={self.substeps}"
+                f"{self._timing_repr()})")
+
+
+class PWM(_Pair):
+    """Pulse-width modulator: each valve open for a fraction of the sampling period.
+
+    The period is split into ``substeps`` equal slots. Thruster ``i`` gets the duty
+    ``d = clip(max(directions[i] u_i, 0) / u_max[i], 0, 1)``, rounded to whole slots
+    (``k = round(d * substeps)``), and is on over the first ``k`` slots; so the impulse per
+    sample is ``u_max * dt * k / substeps`` (N s), the command's impulse ``u * dt`` to within half
+    a slot. Duties below ``min_duty`` give no pulse (a deadband on the duty, which with
+    ``min_duty = 1 / substeps`` keeps every pulse at least one slot long).
+
+    Parameters
+    ----------
+    u_max : float or sequence of float, default 50.0
+        Thrust when on (N), > 0.
+    substeps : int, default 10
+        Slots per sampling period.
+    min_duty : float, default 0.0
+        Smallest duty that fires (-), in [0, 1].
+    directions : sequence of {+1, -1}, default (+1, -1)
+    min_on_s, min_off_s, isp_s
+        See :class:`Actuator` (a pulse shorter than ``min_on_s`` is extended).
+
+    Examples
+    --------
+    >>> PWM(substeps=4).apply(0.0, [25.0, -50.0], 0.01)
+    array([[ 50., -50.],
+           [ 50., -50.],
+           [  0., -50.],
+           [  0., -50.]])
+    """
+
+    def __init__(self, u_max=50.0, substeps: int = 10, min_duty: float = 0.0,
+                 directions: Sequence[int] = (+1, -1), *, min_on_s: float = 0.0,
+                 min_off_s: float = 0.0, isp_s: float | None = None):
+        super().__init__(u_max, directions, substeps, min_on_s, min_off_s, isp_s)
+        self.min_duty = float(_per_thruster(min_duty, "min_duty", 1, minimum=0.0, strict=False)[0])
+        if self.min_duty > 1.0:
+            raise ValueError(f"min_duty: expected a fraction in [0, 1], got {min_duty!r}")
+
+    def duty(self, u) -> np.ndarray:
+        """Duty of each thruster for the command ``u`` (N), before rounding to slots (-)."""
+        d = np.clip(self._demand(np.asarray(u, dtype=float)) / self.u_max, 0.0, 1.0)
+        return np.where(d < self.min_duty, 0.0, d)
+
+    def _apply(self, t, u, dt):
+        k = np.rint(self.duty(u) * self.substeps).astype(int)
+        slots = np.arange(self.substeps)[:, None]
+        return np.where(slots < k[None, :], self.directions * self.u_max, 0.0)
+
+    def __repr__(self) -> str:
+        return (f"PWM(u_max={self.u_max.tolist()}, substeps={self.substeps}, min_duty={self.min_duty!r}, "
+                f"directions={[int(d) for d in self.directions]}{self._timing_repr()})")
+
+
+class SignedToPair:
+    """Controller adapter: one signed force per axis mapped onto the pair of opposing thrusters.
+
+    Wraps a controller whose model has a single input ``u`` (N) in ``[-u_max, u_max]`` (e.g.
+    :func:`spacempc.models.rigid_body` with ``signed_input=True``) and presents it to
+    :func:`spacempc.simulate.simulate` as the paper's two-thruster controller: ``update``
+    returns ``(max(u, 0), min(u, 0))``, so the +x thruster gets the positive part and the -x
+    thruster the negative part and **the two are never commanded together**. Any two-thruster
+    modulator (:class:`OnOffDeadband`, :class:`Schmitt`, :class:`PWPF`, :class:`PWM`) then
+    follows, and the plant is the paper's two-input model.
+
+    Parameters
+    ----------
+    controller
+        Offers ``init``, ``update``, ``stats``, ``nx``, ``nu == 1``, ``dt``.
+
+    Raises
+    ------
+    ValueError
+        If the controller does not have exactly one input.
+    """
+
+    nu = 2
+    input_names = ["u1", "u2"]
+    input_units = ["N", "N"]
+
+    def __init__(self, controller):
+        if int(getattr(controller, "nu", -1)) != 1:
+            raise ValueError(f"controller: expected a single signed input (nu = 1), got nu = "
+                             f"{getattr(controller, 'nu', None)!r}")
+        self.inner = controller
+        self.dt = controller.dt
+        self.nx = controller.nx
+        self.state_names = getattr(controller, "state_names", None)
+        self.problem = getattr(controller, "problem", None)
+
+    @property
+    def stats(self):
+        return getattr(self.inner, "stats", None)
+
+    def init(self, t, x):
+        return self.inner.init(t, x)
+
+    def update(self, t, x) -> np.ndarray:
+        u = float(np.asarray(self.inner.update(t, x), dtype=float).reshape(-1)[0])
+        return np.array([max(u, 0.0), min(u, 0.0)])
+
+    def __repr__(self) -> str:
+        return f"SignedToPair({type(self.inner).__name__})"

@@ -74,3 +74,45 @@ def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=
     L += g1s * sum(vs)
     ocp.stage_cost = sp.Rational(1, 2) * (L + extra)
     ocp.terminal_cost = sp.Rational(1, 2) * sum(si * ei**2 for si, ei in zip(sf, e))
+
+
+def remedy_cost(ocp: OCP, us, *, w_opposing: float = 0.0, w_fuel: float = 0.0,
+                fuel_eps_N: float = 1.0):
+    """Optional anti-chatter / fuel terms added inside the 1/2 [...] of L (issue 5).
+
+    * ``w_opposing * (-u1 u2)`` (1/N^2), >= 0 because ``u1 >= 0 >= u2``: penalises commanding
+      the two opposing thrusters at once (only for exactly two inputs);
+    * ``w_fuel * sum(sqrt(u_i^2 + eps^2) - eps)`` (1/N): a smooth ``|u|``, i.e. a fuel (impulse)
+      cost, with ``eps = fuel_eps_N`` (N).
+
+    A zero weight adds nothing (no term, no parameter), so the paper's problem is unchanged.
+    Parameters ``w_opp``, ``w_fuel``, ``fuel_eps`` are created otherwise.
+    """
+    wo = scalar("w_opposing", w_opposing, nonneg=True)
+    wf = scalar("w_fuel", w_fuel, nonneg=True)
+    eps = scalar("fuel_eps_N", fuel_eps_N, positive=True)
+    extra = sp.Integer(0)
+    if wo > 0:
+        if len(us) != 2:
+            raise ValueError(f"w_opposing: needs exactly two opposing inputs, the model has {len(us)}")
+        wos = ocp.param("w_opp", wo, units="1/N^2")
+        extra += -wos * us[0] * us[1]
+    if wf > 0:
+        wfs = ocp.param("w_fuel", wf, units="1/N")
+        es = ocp.param("fuel_eps", eps, units="N")
+        extra += wfs * sum(sp.sqrt(u**2 + es**2) - es for u in us)
+    return extra
+
+
+def signed_thruster(ocp: OCP, u_min, u_max, units="N"):
+    """One signed input ``u1`` in ``[u_min[1], u_max[0]]`` standing for a +x / -x thruster pair.
+
+    Returns ``(inputs, dummies)`` like :func:`bounded_thrusters`, with one input.
+    """
+    lo = vector("u_min", u_min, 2)
+    hi = vector("u_max", u_max, 2)
+    a, b = lo[1], hi[0]
+    if not a < 0 < b:
+        raise ValueError(f"u_min/u_max: signed input needs u_min[1] < 0 < u_max[0], got {a} and {b} N")
+    (u,) = ocp.inputs("u1", units=units)
+    return [u], [ocp.bound_input(u, a, b)]

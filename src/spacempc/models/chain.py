@@ -5,7 +5,7 @@ from __future__ import annotations
 import sympy as sp
 
 from ..ocp import OCP
-from ._common import bounded_thrusters, paper_cost, scalar, vector
+from ._common import bounded_thrusters, paper_cost, remedy_cost, scalar, signed_thruster, vector
 
 __all__ = ["flexible_chain"]
 
@@ -27,6 +27,12 @@ def flexible_chain(
     S_f=None,
     thruster_bodies=(0, -1),
     name: str = "chain",
+    *,
+    w_opposing: float = 0.0,
+    w_fuel: float = 0.0,
+    fuel_eps_N: float = 1.0,
+    signed_input: bool = False,
+    split_eps_N: float = 0.5,
 ) -> OCP:
     """A chain of ``n`` bodies on a line, body ``i+1`` behind body ``i`` by the rest length.
 
@@ -55,6 +61,16 @@ def flexible_chain(
     S_f : (2n,) terminal weights or None (phi = 0).
     thruster_bodies : sequence of int
         Body pushed by each thruster (default: first and last).
+    w_opposing, w_fuel, fuel_eps_N : float
+        Optional remedy terms of :func:`~spacempc.models._common.remedy_cost` (default 0: none).
+    signed_input : bool, default False
+        One signed input ``u1`` in ``[u_min[1], u_max[0]]`` instead of the thruster pair (use
+        with :class:`spacempc.actuators.SignedToPair`): its positive part pushes
+        ``thruster_bodies[0]``, its negative part ``thruster_bodies[1]``, split smoothly in the
+        model as ``u+ = (u + sqrt(u^2 + e^2) - e) / 2``, ``u- = u - u+`` (``e = split_eps_N``, N),
+        so the total force is exact. ``R`` and ``r_dummy`` are averaged.
+    split_eps_N : float, default 0.5
+        Smoothing ``e`` of that split (N), > 0.
 
     Masses ``m1..mn``, ``k1..``, ``c1..``, ``l``, ``w_gap``, ``gap``, the weights and the target
     are OCP parameters (changeable without recompiling).
@@ -86,7 +102,18 @@ def flexible_chain(
     ocp = OCP(name)
     xs = ocp.states(" ".join(f"x{i + 1}" for i in range(2 * n)), units=" ".join(["m", "m/s"] * n))
     pos, vel = xs[0::2], xs[1::2]
-    us, vs = bounded_thrusters(ocp, u_min, u_max)
+    if signed_input:
+        if len(bodies) != 2:
+            raise ValueError(f"signed_input: needs exactly two thrusters, got {len(bodies)}")
+        us, vs = signed_thruster(ocp, u_min, u_max)
+        R = [sum(float(r) for r in R) / len(R)]
+        r_dummy = [sum(float(r) for r in r_dummy) / len(r_dummy)]
+        se = ocp.param("split_eps", scalar("split_eps_N", split_eps_N, positive=True), units="N")
+        u_pos = (us[0] + sp.sqrt(us[0] ** 2 + se**2) - se) / 2
+        thrusts = [u_pos, us[0] - u_pos]
+    else:
+        us, vs = bounded_thrusters(ocp, u_min, u_max)
+        thrusts = list(us)
     m = [ocp.param(f"m{i + 1}", mv[i], units="kg") for i in range(n)]
     k = [ocp.param(f"k{i + 1}", kv[i], units="N/m") for i in range(n - 1)]
     c = [ocp.param(f"c{i + 1}", cv[i], units="N*s/m") for i in range(n - 1)]
@@ -96,7 +123,7 @@ def flexible_chain(
         s = k[i] * (pos[i + 1] - pos[i] + lr) + c[i] * (vel[i + 1] - vel[i])
         force[i] += s
         force[i + 1] -= s
-    for u, b in zip(us, bodies):
+    for u, b in zip(thrusts, bodies):
         force[b] += u
     dyn = []
     for i in range(n):
@@ -105,6 +132,8 @@ def flexible_chain(
     wgs = ocp.param("w_gap", wg, units="1/m^2")
     gps = ocp.param("gap", gp, units="m")
     gap_cost = sum(wgs * (pos[i] - pos[i + 1] - gps) ** 2 for i in range(n - 1))
+    gap_cost += remedy_cost(ocp, us, w_opposing=0.0 if signed_input else w_opposing, w_fuel=w_fuel,
+                            fuel_eps_N=fuel_eps_N)
     paper_cost(ocp, list(xs), us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f, extra=gap_cost)
     ocp.validate()
     return ocp

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..ocp import OCP
-from ._common import bounded_thrusters, paper_cost, scalar
+from ._common import bounded_thrusters, paper_cost, remedy_cost, scalar, signed_thruster
 
 __all__ = ["rigid_body"]
 
@@ -19,6 +19,11 @@ def rigid_body(
     x_target=(25.0, 0.0),
     S_f=None,
     name: str = "rigid",
+    *,
+    w_opposing: float = 0.0,
+    w_fuel: float = 0.0,
+    fuel_eps_N: float = 1.0,
+    signed_input: bool = False,
 ) -> OCP:
     """The servicers rigidly attached to the passive body: ``x1' = x2, x2' = (u1 + u2) / m``.
 
@@ -34,6 +39,11 @@ def rigid_body(
     u_min, u_max : (2,) thrust boxes, N (paper: u1 in [0, 50], u2 in [-50, 0]).
     x_target : (2,) target state (25 m, 0 m/s).
     S_f : (2,) terminal weights, or None for phi = 0 (paper).
+    w_opposing, w_fuel, fuel_eps_N : float
+        Optional remedy terms of :func:`~spacempc.models._common.remedy_cost` (default 0: none).
+    signed_input : bool, default False
+        One signed input ``u1`` in ``[u_min[1], u_max[0]]`` instead of the thruster pair (use
+        with :class:`spacempc.actuators.SignedToPair`); ``R`` and ``r_dummy`` are averaged.
 
     Every weight, the mass and the target are parameters of the OCP (``m``, ``q1, q2``,
     ``r1..r4``, ``g1``, ``xf1, xf2``, ``sf1, sf2``): change them without recompiling.
@@ -47,9 +57,17 @@ def rigid_body(
     m_val = scalar("mass_kg", mass_kg, positive=True)
     ocp = OCP(name)
     x1, x2 = ocp.states("x1 x2", units="m m/s")
-    us, vs = bounded_thrusters(ocp, u_min, u_max)
+    if signed_input:
+        us, vs = signed_thruster(ocp, u_min, u_max)
+        R = [sum(float(r) for r in R) / len(R)]
+        r_dummy = [sum(float(r) for r in r_dummy) / len(r_dummy)]
+    else:
+        us, vs = bounded_thrusters(ocp, u_min, u_max)
     m = ocp.param("m", m_val, units="kg")
     ocp.dynamics = [x2, sum(us) / m]
-    paper_cost(ocp, [x1, x2], us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f)
+    extra = remedy_cost(ocp, us, w_opposing=0.0 if signed_input else w_opposing, w_fuel=w_fuel,
+                        fuel_eps_N=fuel_eps_N)
+    paper_cost(ocp, [x1, x2], us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f,
+               extra=extra)
     ocp.validate()
     return ocp
