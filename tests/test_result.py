@@ -139,7 +139,8 @@ def test_metrics_index_out_of_range():
 def test_dataframe_columns_and_csv(tmp_path):
     r = rigid_like()
     df = r.to_dataframe()
-    expected = ["t", "x1", "x2", "u1_mpc", "u2_mpc", "u1", "u2", "residual", "update_time_s", "iterations"]
+    expected = ["t", "x1", "x2", "u1_mpc", "u2_mpc", "u1", "u2", "residual", "update_time_s", "iterations",
+                "status"]
     assert list(df.columns) == expected
     assert df.attrs["units"]["x1"] == "m" and df.attrs["units"]["t"] == "s"
     np.testing.assert_allclose(df["u1"], [50.0, 25.0, 0.0, 0.0, 25.0, 0.0, 0.0])

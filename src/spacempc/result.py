@@ -194,6 +194,10 @@ class Result:
         State at ``t_final = t[-1] + dt`` (the end of the last sample).
     meta : dict
         Free-form description (scenario name, ``x_target``, ``status``, ...), saved as JSON.
+    status : numpy.ndarray of str, shape (n,)
+        Controller status of each update (``"ok"``, ``"degraded"``, ``"failed"``; see
+        :class:`spacempc.solver.supervisor.Supervisor`), ``"unknown"`` where the controller
+        reports none. Column ``status`` of ``trajectory.csv``.
     """
 
     t: np.ndarray
@@ -211,6 +215,7 @@ class Result:
     dt: float
     x_final: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    status: np.ndarray | None = None
 
     def __post_init__(self):
         self.t = np.asarray(self.t, dtype=float).reshape(-1)
@@ -242,6 +247,13 @@ class Result:
         if self.x_final is not None:
             self.x_final = np.asarray(self.x_final, dtype=float).reshape(nx)
         self.meta = dict(self.meta or {})
+        if self.status is None:
+            self.status = np.full(n, "unknown", dtype=object)
+        self.status = np.asarray(self.status, dtype=object).reshape(-1)
+        if self.status.size != n:
+            raise ValueError(f"status: expected {n} entries (one per sample), got {self.status.size}")
+        self.status = np.array(["unknown" if (v is None or (isinstance(v, float) and v != v)) else str(v)
+                                for v in self.status], dtype=object)
 
     # -- shapes -----------------------------------------------------------------------------------
     @property
@@ -283,7 +295,7 @@ class Result:
     def columns(self) -> list[str]:
         """Column names of :meth:`to_dataframe` / ``trajectory.csv``."""
         return (["t"] + list(self.state_names) + [f"{n}_mpc" for n in self.input_names]
-                + list(self.input_names) + ["residual", "update_time_s", "iterations"])
+                + list(self.input_names) + ["residual", "update_time_s", "iterations", "status"])
 
     def units(self) -> dict[str, str]:
         """Units of each column (SI), e.g. ``{"t": "s", "x1": "m", ...}``."""
@@ -291,11 +303,12 @@ class Result:
         out.update(dict(zip(self.state_names, self.state_units)))
         out.update({f"{n}_mpc": u for n, u in zip(self.input_names, self.input_units)})
         out.update(dict(zip(self.input_names, self.input_units)))
-        out.update({"residual": "-", "update_time_s": "s", "iterations": "-"})
+        out.update({"residual": "-", "update_time_s": "s", "iterations": "-", "status": "-"})
         return out
 
     def to_dataframe(self):
-        """One row per sample: ``t, x1..xn, u1_mpc.., u1.., residual, update_time_s, iterations``.
+        """One row per sample: ``t, x1..xn, u1_mpc.., u1.., residual, update_time_s, iterations,
+        status``.
 
         Returns
         -------
@@ -313,8 +326,9 @@ class Result:
         if len(set(cols)) != len(cols):
             raise ValueError(f"state_names/input_names: column names collide: {cols}")
         data = np.column_stack([self.t, self.x, self.u_mpc, self.u, self.residual, self.update_time_s])
-        df = pd.DataFrame(data, columns=cols[:-1])
+        df = pd.DataFrame(data, columns=cols[:-2])
         df["iterations"] = self.iterations
+        df["status"] = self.status
         df.attrs["units"] = self.units()
         return df
 
@@ -368,6 +382,10 @@ class Result:
             ``iterations_mean``
                 Mean GMRES iterations.
             ``n_samples``, ``duration_s``, ``completed``
+            ``n_ok``, ``n_degraded``, ``n_failed``
+                Updates per controller status (see :attr:`status`).
+            ``clean``
+                True when the run completed and no update was degraded or failed.
 
         Examples
         --------
@@ -401,6 +419,11 @@ class Result:
             vi = pi + 1
         m: dict = {"n_samples": n, "duration_s": n * self.dt,
                    "completed": bool(self.meta.get("completed", True))}
+        st = self.status
+        m["n_ok"] = int(np.sum(st == "ok"))
+        m["n_degraded"] = int(np.sum(st == "degraded"))
+        m["n_failed"] = int(np.sum(st == "failed"))
+        m["clean"] = bool(m["completed"] and m["n_degraded"] == 0 and m["n_failed"] == 0)
         tt, xx = self.x_with_final()
         xf = self.x_final if self.x_final is not None else (self.x[-1] if n else None)
 
@@ -572,7 +595,8 @@ class Result:
                    residual=df["residual"].to_numpy(float), iterations=df["iterations"].to_numpy(int),
                    update_time_s=df["update_time_s"].to_numpy(float), state_names=sn, input_names=inn,
                    state_units=info["state_units"], input_units=info["input_units"], dt=info["dt"],
-                   x_final=xf, meta=meta)
+                   x_final=xf, meta=meta,
+                   status=df["status"].to_numpy(object) if "status" in df else None)
 
     def _write_into(self, d: Path, task, extra_files, figures) -> None:
         df = self.to_dataframe()

@@ -41,10 +41,12 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     ``controller.init(t0, x0)`` (always: a controller is re-initialised at the start of each run),
     then for each sample ``k = 0 .. n-1`` with ``t_k = t0 + k dt``:
 
+    0. (once) ``plant.reset()`` if the plant has one (clears fault memories such as delay lines
+       and noise generators, :mod:`spacempc.faults`);
     1. ``y = plant.measure(t_k, x_k)`` if the plant has ``measure`` (sensor hook), else ``x_k``;
     2. ``u_mpc = controller.update(t_k, y)``, then ``controller.stats`` is read
        (``residual``, ``iterations``, ``update_time_s``; missing ones are recorded as NaN / -1 /
-       the wall time measured here);
+       the wall time measured here; ``status`` goes to ``result.status``, "unknown" if absent);
     3. ``profile = actuator.apply(t_k, u_mpc, dt)``;
     4. ``x_{k+1} = plant.step(t_k, x_k, profile, dt)``.
 
@@ -135,6 +137,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     res = np.full(n, np.nan)
     its = np.full(n, -1, dtype=int)
     upd = np.full(n, np.nan)
+    sts = np.full(n, "unknown", dtype=object)
     profiles: list[np.ndarray] = []
     measure = getattr(plant, "measure", None)
     status, completed = "ok", True
@@ -142,6 +145,8 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
 
     if hasattr(actuator, "reset"):
         actuator.reset()
+    if callable(getattr(plant, "reset", None)):
+        plant.reset()  # fault memories: delay lines, noise generators
     controller.init(t0, x.copy())
     k_done = 0
     for k in range(n):
@@ -166,6 +171,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         st = _stat(stats, "status", None)
         if st is not None:
             status_counts[str(st)] = status_counts.get(str(st), 0) + 1
+            sts[k] = str(st)
         profile = np.asarray(actuator.apply(t, u_mpc, dt), dtype=float).reshape(-1, nu)
         profiles.append(profile)
         U[k] = profile.mean(axis=0)
@@ -199,4 +205,4 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     return Result(t=ts[sl], x=X[sl], u_mpc=U_mpc[sl], u=U[sl], u_profile=u_profile, residual=res[sl],
                   iterations=its[sl], update_time_s=upd[sl], state_names=state_names,
                   input_names=input_names, state_units=state_units, input_units=input_units, dt=dt,
-                  x_final=x, meta=info)
+                  x_final=x, meta=info, status=sts[sl])
