@@ -195,6 +195,10 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
                  "status": status})
     if status_counts:
         info["solver_status_counts"] = status_counts
+    events = getattr(controller, "events", None)  # e.g. spacempc.solver.supervisor.Supervisor
+    if isinstance(events, list) and events:
+        info["solver_events"] = [list(e) for e in events[:50]]
+        info["solver_events_total"] = len(events)
     if x_target is not None:
         info["x_target"] = x_target.tolist()
     state_names = _names((controller, plant), "state_names", nx, None)

@@ -1,0 +1,376 @@
+"""Solver supervision: detect a diverging or broken controller, fall back, re-initialise.
+
+:class:`Supervisor` wraps any controller with the interface ``init(t, x)``, ``update(t, x)``,
+``stats``, ``nx``, ``nu``, ``dt`` (e.g. :class:`spacempc.solver.CGMRES`) and offers the same
+interface, so :func:`spacempc.simulate.simulate` runs it unchanged.
+
+Per update it checks
+--------------------
+* the measurement ``x``: finite (a non-finite one is never passed to the controller, so it cannot
+  poison the solution);
+* the returned input ``u``: finite, ``|u| <= value_limit``;
+* the solution ``controller.U`` (when the controller has one): finite, ``|U| <= value_limit``;
+* the costates ``controller.predicted_costates(t, x)`` (when ``check_costates`` and the
+  controller has them): finite, ``|lambda| <= value_limit``;
+* the residual ``controller.stats.residual`` (when reported): finite, ``<= residual_limit``;
+* the controller's own ``stats.status`` is not ``"failed"``, and ``update`` raised nothing.
+
+Status of an update (``stats.status``)
+--------------------------------------
+``"ok"``
+    All checks passed; the controller's input is applied.
+``"degraded"``
+    The controller failed a check, was re-initialised at the current ``(t, x)`` (zero-horizon
+    Newton, :meth:`CGMRES.init`) and its next update passed: that input is applied.
+    Also when the residual is finite but above ``residual_warn``.
+``"failed"``
+    No trustworthy input: the fallback command is applied (policy below) and re-initialisation
+    is tried again at the next update.
+
+Fallback policy (``policy``)
+----------------------------
+``"off"``
+    Zero force command: every thruster off (with the paper's ON-OFF actuators, 0 N is inside the
+    deadband). Safe default: the stack drifts, it is not pushed.
+``"hold"``
+    The last input of an ``ok``/``degraded`` update, for at most ``hold_max_samples`` consecutive
+    failed updates, then ``"off"``. Zero if there never was one.
+
+Numerics only: this module never imports matplotlib and never touches files.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["Supervisor", "SupervisorStats", "POLICIES", "STATUSES"]
+
+#: Fallback policies.
+POLICIES = ("off", "hold")
+#: Update statuses, from best to worst.
+STATUSES = ("ok", "degraded", "failed")
+
+
+@dataclass
+class SupervisorStats:
+    """What the last supervised update did (the interface of ``controller.stats`` and more).
+
+    Attributes
+    ----------
+    residual : float
+        ``||F||`` of the applied solution (NaN when no solution was applied).
+    iterations : int
+        Inner GMRES iterations (of the update that produced the applied input; -1 if none).
+    update_time_s : float
+        Wall time of the whole supervised update, s (re-initialisation included).
+    status : str
+        ``"ok"``, ``"degraded"`` or ``"failed"``.
+    reason : str
+        Why the update was not ok (empty when ok).
+    fallback : bool
+        The fallback command was applied.
+    reinitialised : bool
+        The controller was re-initialised during this update.
+    counts : dict
+        Running totals since :meth:`Supervisor.init`: one entry per status, plus
+        ``"reinit"`` (re-initialisations tried) and ``"reinit_failed"``.
+    """
+
+    residual: float = float("nan")
+    iterations: int = -1
+    update_time_s: float = 0.0
+    status: str = "ok"
+    reason: str = ""
+    fallback: bool = False
+    reinitialised: bool = False
+    counts: dict = field(default_factory=lambda: {"ok": 0, "degraded": 0, "failed": 0,
+                                                   "reinit": 0, "reinit_failed": 0})
+
+
+def _positive(value, name: str, allow_none: bool = False) -> float | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"Supervisor.{name}: expected a number > 0, got {value!r}")
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"Supervisor.{name}: expected a finite number > 0, got {value!r}")
+    return v
+
+
+class Supervisor:
+    """Wrap a controller: health checks per update, a safe fallback, recovery by re-initialising.
+
+    Parameters
+    ----------
+    controller
+        Any controller with ``init(t, x)``, ``update(t, x) -> (nu,)``, ``stats``, ``nx``, ``nu``,
+        ``dt``; ``U`` and ``predicted_costates(t, x)`` are checked when present.
+    policy : {"off", "hold"}, default "off"
+        Fallback command when an update fails (module docstring).
+    residual_limit : float, default 1e6
+        ``||F||`` above this (or non-finite) is a failure (exploding solver).
+    value_limit : float, default 1e9
+        ``|u|``, ``|U|`` or ``|lambda|`` above this (or non-finite) is a failure.
+    residual_warn : float, optional
+        A finite ``||F||`` above this (and below ``residual_limit``) marks the update degraded
+        while still applying it. None: no such warning.
+    hold_max_samples : int, default 100
+        With ``policy="hold"``, consecutive failed updates during which the last good input is
+        held before switching to zero.
+    check_costates : bool, default True
+        Also check the costates (one extra residual evaluation per update for CGMRES).
+    reinit : bool, default True
+        Try to re-initialise the controller at the current ``(t, x)`` after a failure.
+    reinit_solve : bool, optional
+        Passed as ``init(t, x, solve=...)`` to controllers whose ``init`` accepts it (CGMRES:
+        also converge the full-horizon problem by Newton-GMRES). None: the controller's default.
+
+    Attributes
+    ----------
+    stats : SupervisorStats
+    controller
+        The wrapped controller.
+    events : list of tuple
+        ``(t, status, reason)`` of every update that was not ok (the run's log).
+
+    Examples
+    --------
+    >>> ctrl = Supervisor(CGMRES(problem, Horizon(3.0, 1.0)), policy="hold")   # doctest: +SKIP
+    >>> result = simulate(ctrl, plant, actuator, x0, 30.0)                     # doctest: +SKIP
+    >>> result.metrics()["n_failed"]                                            # doctest: +SKIP
+    0
+    """
+
+    def __init__(self, controller, policy: str = "off", residual_limit: float = 1e6,
+                 value_limit: float = 1e9, residual_warn: float | None = None,
+                 hold_max_samples: int = 100, check_costates: bool = True, reinit: bool = True,
+                 reinit_solve: bool | None = None):
+        for attr in ("init", "update"):
+            if not callable(getattr(controller, attr, None)):
+                raise TypeError(f"Supervisor.controller: expected a controller with init() and update(), "
+                                f"got {type(controller).__name__} without {attr}()")
+        for attr in ("nx", "nu", "dt"):
+            if not hasattr(controller, attr):
+                raise TypeError(f"Supervisor.controller: expected attributes nx, nu, dt, "
+                                f"got {type(controller).__name__} without {attr}")
+        if not isinstance(policy, str) or policy not in POLICIES:
+            raise ValueError(f"Supervisor.policy: expected one of {POLICIES}, got {policy!r}")
+        self.residual_limit = _positive(residual_limit, "residual_limit")
+        self.value_limit = _positive(value_limit, "value_limit")
+        self.residual_warn = _positive(residual_warn, "residual_warn", allow_none=True)
+        if self.residual_warn is not None and self.residual_warn >= self.residual_limit:
+            raise ValueError(f"Supervisor.residual_warn: expected a value < residual_limit = "
+                             f"{self.residual_limit:g}, got {residual_warn!r}")
+        if isinstance(hold_max_samples, bool) or not isinstance(hold_max_samples, (int, np.integer)) \
+                or hold_max_samples < 0:
+            raise ValueError(f"Supervisor.hold_max_samples: expected an integer >= 0, got {hold_max_samples!r}")
+        for name, v in (("check_costates", check_costates), ("reinit", reinit)):
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"Supervisor.{name}: expected a bool, got {v!r}")
+        if reinit_solve is not None and not isinstance(reinit_solve, (bool, np.bool_)):
+            raise TypeError(f"Supervisor.reinit_solve: expected a bool or None, got {reinit_solve!r}")
+        self.controller = controller
+        self.policy = policy
+        self.hold_max_samples = int(hold_max_samples)
+        self.check_costates = bool(check_costates)
+        self.reinit = bool(reinit)
+        self.reinit_solve = reinit_solve
+        self._init_takes_solve = self._accepts(controller.init, "solve")
+        self.stats = SupervisorStats()
+        self.events: list[tuple[float, str, str]] = []
+        self._last_good = np.zeros(self.nu)
+        self._n_fail_run = 0
+        self._need_reinit = False
+
+    # -- the controller interface -----------------------------------------------------------
+    @property
+    def nx(self) -> int:
+        return int(self.controller.nx)
+
+    @property
+    def nu(self) -> int:
+        return int(self.controller.nu)
+
+    @property
+    def dt(self) -> float:
+        return float(self.controller.dt)
+
+    def __getattr__(self, name):  # state_names, input_names, U, ... of the wrapped controller
+        if name.startswith("_") or name == "controller":
+            raise AttributeError(name)
+        return getattr(self.controller, name)
+
+    @staticmethod
+    def _accepts(fn, kw: str) -> bool:
+        try:
+            return kw in inspect.signature(fn).parameters
+        except (TypeError, ValueError):
+            return False
+
+    def init(self, t: float, x, **kwargs) -> None:
+        """Initialise the wrapped controller and clear the counters, the log and the held input.
+
+        Raises whatever the controller raises (a bad initial state is the caller's mistake).
+        """
+        self.controller.init(t, x, **kwargs)
+        self.stats = SupervisorStats()
+        self.events = []
+        self._last_good = np.zeros(self.nu)
+        self._n_fail_run = 0
+        self._need_reinit = False
+
+    def update(self, t: float, x) -> np.ndarray:
+        """Supervised update: the controller's input if healthy, else recovery or the fallback.
+
+        Never returns a non-finite input. Raises ValueError only for a state of the wrong shape.
+
+        Returns
+        -------
+        numpy.ndarray, shape (nu,)
+        """
+        tic = time.perf_counter()
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.nx,):
+            raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
+        st = self.stats
+        st.reinitialised = False
+        t = float(t)
+        if not (math.isfinite(t) and np.all(np.isfinite(x))):
+            u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
+        else:
+            u = None
+            reason = ""
+            if not self._need_reinit:
+                u, reason = self._try_update(t, x)
+            else:
+                reason = "still recovering from an earlier failure"
+            if u is None and self.reinit:
+                first = reason
+                ok, why = self._reinitialise(t, x)
+                if ok:
+                    u, reason = self._try_update(t, x)
+                    if u is not None:
+                        u = self._accept(u, "degraded", f"recovered by re-initialisation after: {first}")
+                else:
+                    reason = f"{first}; re-initialisation failed: {why}"
+            elif u is not None:
+                res = st.residual
+                if self.residual_warn is not None and math.isfinite(res) and res > self.residual_warn:
+                    u = self._accept(u, "degraded", f"residual {res:.3g} > residual_warn {self.residual_warn:g}")
+                else:
+                    u = self._accept(u, "ok", "")
+            if u is None:
+                u = self._fail(t, reason, reinit=True)
+            elif st.status != "ok":
+                self.events.append((t, st.status, st.reason))
+        st.update_time_s = time.perf_counter() - tic
+        return u
+
+    # -- internals --------------------------------------------------------------------------
+    def _try_update(self, t: float, x: np.ndarray):
+        """One inner update; (u, "") if healthy, else (None, reason)."""
+        st = self.stats
+        ctrl = self.controller
+        try:
+            u = np.asarray(ctrl.update(t, x.copy()), dtype=float).reshape(-1)
+        except Exception as e:  # any controller: a raising update is a failed update
+            return None, f"update raised {type(e).__name__}: {e}"
+        inner = getattr(ctrl, "stats", None)
+        res = float(self._stat(inner, "residual", float("nan")))
+        st.residual = res
+        st.iterations = int(self._stat(inner, "iterations", -1))
+        lim = self.value_limit
+        if u.shape != (self.nu,):
+            return None, f"update returned shape {u.shape}, expected ({self.nu},)"
+        if not np.all(np.isfinite(u)) or np.max(np.abs(u)) > lim:
+            return None, f"input u = {u.tolist()} is non-finite or beyond value_limit {lim:g}"
+        U = getattr(ctrl, "U", None)
+        if U is not None:
+            U = np.asarray(U, dtype=float)
+            if not np.all(np.isfinite(U)):
+                return None, "solution U is non-finite"
+            if U.size and np.max(np.abs(U)) > lim:
+                return None, f"solution U exploded: max |U| = {np.max(np.abs(U)):.3g} > value_limit {lim:g}"
+        if self._has_stat(inner, "residual"):
+            if not math.isfinite(res):
+                return None, f"residual ||F|| is {res}"
+            if res > self.residual_limit:
+                return None, f"residual ||F|| = {res:.3g} > residual_limit {self.residual_limit:g}"
+        if str(self._stat(inner, "status", "ok")) == "failed":
+            return None, "the controller reported status 'failed'"
+        if self.check_costates and callable(getattr(ctrl, "predicted_costates", None)):
+            try:
+                lmd = np.asarray(ctrl.predicted_costates(t, x), dtype=float)
+            except Exception as e:
+                return None, f"predicted_costates raised {type(e).__name__}: {e}"
+            if not np.all(np.isfinite(lmd)):
+                return None, "costates lambda are non-finite"
+            if lmd.size and np.max(np.abs(lmd)) > lim:
+                return None, f"costates exploded: max |lambda| = {np.max(np.abs(lmd)):.3g} > value_limit {lim:g}"
+        return u, ""
+
+    def _reinitialise(self, t: float, x: np.ndarray):
+        st = self.stats
+        st.counts["reinit"] += 1
+        st.reinitialised = True
+        kwargs = {}
+        if self.reinit_solve is not None and self._init_takes_solve:
+            kwargs["solve"] = bool(self.reinit_solve)
+        try:
+            self.controller.init(t, x.copy(), **kwargs)
+        except Exception as e:
+            st.counts["reinit_failed"] += 1
+            self._need_reinit = True
+            return False, f"{type(e).__name__}: {e}"
+        U = getattr(self.controller, "U", None)
+        if U is not None and not np.all(np.isfinite(np.asarray(U, dtype=float))):
+            st.counts["reinit_failed"] += 1
+            self._need_reinit = True
+            return False, "the re-initialised solution U is non-finite"
+        self._need_reinit = False
+        return True, ""
+
+    def _accept(self, u: np.ndarray, status: str, reason: str) -> np.ndarray:
+        st = self.stats
+        st.status, st.reason, st.fallback = status, reason, False
+        st.counts[status] += 1
+        self._last_good = u.copy()
+        self._n_fail_run = 0
+        return u
+
+    def _fail(self, t: float, reason: str, reinit: bool) -> np.ndarray:
+        st = self.stats
+        st.status, st.reason, st.fallback = "failed", reason, True
+        st.counts["failed"] += 1
+        st.residual = float("nan")
+        st.iterations = -1
+        if reinit and self.reinit:
+            self._need_reinit = True
+        self._n_fail_run += 1
+        self.events.append((t, "failed", reason))
+        if self.policy == "hold" and self._n_fail_run <= self.hold_max_samples:
+            return self._last_good.copy()
+        return np.zeros(self.nu)
+
+    @staticmethod
+    def _has_stat(stats, name) -> bool:
+        if stats is None:
+            return False
+        return (name in stats) if isinstance(stats, dict) else hasattr(stats, name)
+
+    @staticmethod
+    def _stat(stats, name, default):
+        if stats is None:
+            return default
+        v = stats.get(name, default) if isinstance(stats, dict) else getattr(stats, name, default)
+        return default if v is None else v
+
+    def __repr__(self) -> str:
+        return (f"Supervisor({type(self.controller).__name__}, policy={self.policy!r}, "
+                f"residual_limit={self.residual_limit:g}, value_limit={self.value_limit:g})")
