@@ -67,7 +67,7 @@ def _compare(pair, x, kind):
     assert cg.solve(0.0, x, tol=1e-10) < 1e-8
     # first input and the whole sequence (u, v, mu) agree
     np.testing.assert_allclose(u, cg.stages[0, : ip.nu], rtol=1e-4, atol=1e-4)
-    assert _close(ip.stages, cg.stages).max() < 1e-4
+    assert _close(ip.stages, cg.stages).max() < 1e-6
     lo, hi = ip.input_lower, ip.input_upper
     uu = ip.stages[:, : ip.nu]
     assert np.all(uu > lo) and np.all(uu < hi)  # dummy form: strictly inside the boxes
@@ -106,7 +106,7 @@ def test_time_varying_horizon_agrees_with_cgmres(rigid_problem):
     cg.init(t, x, solve=False)
     cg.U[:] = ip.U * (1.0 + 0.01 * np.cos(np.arange(ip.U.size)))
     assert cg.solve(t, x, tol=1e-10) < 1e-8
-    assert _close(ip.stages, cg.stages).max() < 1e-4
+    assert _close(ip.stages, cg.stages).max() < 1e-6
 
 
 def test_zero_horizon_equals_cgmres_initialisation(rigid_problem, chain_problem):
