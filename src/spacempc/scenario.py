@@ -80,6 +80,10 @@ __all__ = [
     "build_horizon",
     "build_actuator",
     "build_plant",
+    "build_supervisor",
+    "build_faults",
+    "SupervisorSpec",
+    "Faults",
     "build_task",
     "atomic_output_dir",
     "check_output_dir",
@@ -143,7 +147,7 @@ class _Field:
     """One key of a section: type, default, bounds, units, and the model kinds it applies to."""
 
     name: str
-    type: str  # "float" | "int" | "str" | "vec" | "zeta"
+    type: str  # "float" | "int" | "str" | "vec" | "zeta" | "bool"
     default: Any = _REQUIRED
     unit: str = ""
     doc: str = ""
@@ -162,6 +166,8 @@ class _Field:
         """Human description of what the key accepts, e.g. ``"a number > 0 (kg)"``."""
         if self.type == "str":
             text = "one of " + ", ".join(repr(c) for c in self.choices) if self.choices else "a string"
+        elif self.type == "bool":
+            text = "true or false"
         elif self.type == "zeta":
             text = 'a number > 0 (1/s) or the string "1/dt"'
         else:
@@ -273,8 +279,8 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
     ),
     "cost": (
         _Field("Q", "vec", unit="-", length="nx", doc="diagonal of the state weight Q", **_NONNEG),
-        _Field("R", "vec", (1.0, 1.0), unit="1/N^2", length="nu", doc="input weights r1, r2",
-               **_NONNEG),
+        _Field("R", "vec", (1.0, 1.0), unit="1/N^2", length="nu",
+               doc="input weights r1, r2 (R must be positive definite: H_uu is inverted)", **_POS),
         _Field("r_dummy", "vec", (0.0, 0.0), unit="1/N^2", length="nu",
                doc="dummy-input weights r3, r4", **_NONNEG),
         _Field("g1", "float", unit="1/N", doc="linear dummy-input weight g1 (inside the 1/2)",
@@ -322,6 +328,44 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
                **_POS),
         _Field("duration_s", "float", unit="s", doc="simulated time", **_POS),
     ),
+    "supervisor": (
+        _Field("enabled", "bool", True,
+               doc="wrap the controller in spacempc.solver.supervisor.Supervisor"),
+        _Field("policy", "str", "off", choices=("off", "hold"),
+               doc="command on a failed update: off = thrusters off, hold = last good input"),
+        _Field("residual_limit", "float", 1e6, unit="-", doc="||F|| above this is a failure",
+               **_POS),
+        _Field("value_limit", "float", 1e9, unit="-",
+               doc="|u|, |U| or |lambda| above this is a failure", **_POS),
+        _Field("hold_max_samples", "int", 100, lo=0, hi=10**9,
+               doc="policy hold: failed updates holding the last input before switching off"),
+        _Field("check_costates", "bool", True, doc="also check the costates every update"),
+        _Field("reinit", "bool", True,
+               doc="re-initialise (zero-horizon Newton) at the current state after a failure"),
+    ),
+    "faults": (
+        _Field("stuck", "str", "none", choices=("none", "off", "on"),
+               doc="thruster stuck_index stuck off (0 N) or on (full thrust) from stuck_from_s"),
+        _Field("stuck_index", "int", 0, lo=0, doc="0-based thruster of the stuck fault (0: u1)"),
+        _Field("stuck_from_s", "float", 0.0, unit="s", doc="time the thruster gets stuck",
+               **_NONNEG),
+        _Field("thrust_scale", "vec", None, unit="-", length="nu",
+               doc="plant thrust / commanded thrust per thruster (0.9 = 10 % weak)", **_NONNEG),
+        _Field("mass_scale", "vec", None, unit="-", length="nbodies",
+               doc="plant masses / model masses per body", **_POS),
+        _Field("stiffness_scale", "vec", None, unit="-", length="nlinks", kinds=("chain",),
+               doc="plant / model link stiffness", **_NONNEG),
+        _Field("damping_scale", "vec", None, unit="-", length="nlinks", kinds=("chain",),
+               doc="plant / model link damping", **_NONNEG),
+        _Field("noise_std", "vec", None, unit="m, m/s", length="nx",
+               doc="standard deviation of additive Gaussian measurement noise per state",
+               **_NONNEG),
+        _Field("noise_seed", "int", 0, lo=0, hi=2**63 - 1, doc="seed of the measurement noise"),
+        _Field("measurement_delay_samples", "int", 0, lo=0, hi=100_000,
+               doc="the controller sees the state of this many samples ago"),
+        _Field("actuation_delay_samples", "int", 0, lo=0, hi=100_000,
+               doc="forces act this many samples after they are commanded"),
+    ),
 }
 
 _SECTION_DOC = {
@@ -335,6 +379,8 @@ _SECTION_DOC = {
     "actuator": "what turns u_mpc into forces (SPEC 3)",
     "plant": "simulated plant (RK4, inputs held over each sample)",
     "simulation": "closed loop",
+    "supervisor": "solver health checks and fallback (spacempc.solver.supervisor)",
+    "faults": "faults injected in the plant, not in the controller's model (spacempc.faults)",
 }
 
 
@@ -433,6 +479,45 @@ class Simulation:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class SupervisorSpec:
+    """The [supervisor] section (see :class:`spacempc.solver.supervisor.Supervisor`)."""
+
+    enabled: bool
+    policy: str
+    residual_limit: float
+    value_limit: float
+    hold_max_samples: int
+    check_costates: bool
+    reinit: bool
+
+
+@dataclass(frozen=True)
+class Faults:
+    """The [faults] section (see :mod:`spacempc.faults`); the defaults inject nothing."""
+
+    stuck: str
+    stuck_index: int
+    stuck_from_s: float
+    thrust_scale: Vec
+    mass_scale: Vec
+    noise_std: Vec
+    noise_seed: int
+    measurement_delay_samples: int
+    actuation_delay_samples: int
+    stiffness_scale: Vec | None = None  # chain only
+    damping_scale: Vec | None = None  # chain only
+
+    @property
+    def active(self) -> bool:
+        """True if any fault changes the plant or the measurement."""
+        ones = lambda v: v is None or all(e == 1.0 for e in v)  # noqa: E731
+        return (self.stuck != "none" or not ones(self.thrust_scale) or not ones(self.mass_scale)
+                or not ones(self.stiffness_scale) or not ones(self.damping_scale)
+                or any(e != 0.0 for e in self.noise_std) or self.measurement_delay_samples > 0
+                or self.actuation_delay_samples > 0)
+
+
 _SECTION_CLASSES = {
     "scenario": ScenarioInfo,
     "task": Task,
@@ -443,6 +528,8 @@ _SECTION_CLASSES = {
     "actuator": Actuator,
     "plant": Plant,
     "simulation": Simulation,
+    "supervisor": SupervisorSpec,
+    "faults": Faults,
 }
 _MODEL_CLASSES = {"rigid": RigidModel, "chain": ChainModel}
 
@@ -463,6 +550,8 @@ class Scenario:
     actuator: Actuator
     plant: Plant
     simulation: Simulation
+    supervisor: SupervisorSpec
+    faults: Faults
     source: str | None = field(default=None, compare=False, repr=False)
     overridden: frozenset[str] = field(default=frozenset(), compare=False, repr=False)
 
@@ -815,6 +904,10 @@ def _check_value(f: _Field, key: str, v: Any, kind: ModelKind | None) -> Any:
             raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
         _check_range(f, key, v, v)
         return int(v)
+    if f.type == "bool":
+        if not isinstance(v, bool):
+            raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
+        return v
     if f.type == "str":
         if not isinstance(v, str):
             raise ScenarioError(f"expected {f.expected()}, got {_show(v)}", key=key)
@@ -933,6 +1026,18 @@ def _validate(data: Mapping[str, Any], *, default_name: str, source: str | None)
     cost = sections["cost"]
     if cost["S_f"] is None:
         cost["S_f"] = (0.0,) * kind.nx
+    faults = sections["faults"]
+    for name, n, fill in (("thrust_scale", kind.nu, 1.0), ("mass_scale", kind.n_bodies, 1.0),
+                          ("stiffness_scale", kind.n_links, 1.0),
+                          ("damping_scale", kind.n_links, 1.0), ("noise_std", kind.nx, 0.0)):
+        if name in faults and faults[name] is None:
+            faults[name] = (fill,) * n
+    if faults["stuck_index"] >= kind.nu:
+        raise ScenarioError(
+            f"expected a thruster index 0..{kind.nu - 1} (model {kind.name!r} has {kind.nu} "
+            f"inputs), got {faults['stuck_index']}",
+            key="faults.stuck_index",
+        )
 
     # cross-field checks
     b = sections["bounds"]
@@ -1113,18 +1218,65 @@ def build_horizon(scenario: Scenario):
 
 
 def build_controller(scenario: Scenario, ocp=None):
-    """The controller named by ``solver.kind`` (``cgmres``: :class:`~spacempc.solver.CGMRES`)."""
+    """The controller named by ``solver.kind`` (``cgmres``: :class:`~spacempc.solver.CGMRES`),
+    wrapped in a :class:`~spacempc.solver.supervisor.Supervisor` when ``supervisor.enabled``."""
     ocp = build_ocp(scenario) if ocp is None else ocp
     if scenario.solver.kind == "cgmres":
         from spacempc.solver import CGMRES
 
         try:
-            return CGMRES(ocp, build_horizon(scenario), build_settings(scenario))
+            return build_supervisor(scenario, CGMRES(ocp, build_horizon(scenario),
+                                                     build_settings(scenario)))
         except NotImplementedError as e:
             key = "solver.shooting" if scenario.solver.shooting != "single" else "solver.derivatives"
             raise ScenarioError(f"not available yet: {e}", key=key,
                                 source=scenario.source_of(key)) from e
     raise ScenarioError(f"no controller {scenario.solver.kind!r}", key="solver.kind")  # pragma: no cover
+
+
+def build_supervisor(scenario: Scenario, controller):
+    """``controller`` wrapped in a :class:`~spacempc.solver.supervisor.Supervisor` configured by
+    the [supervisor] section, or ``controller`` itself when ``supervisor.enabled = false``."""
+    v = scenario.supervisor
+    if not v.enabled:
+        return controller
+    from spacempc.solver.supervisor import Supervisor
+
+    return Supervisor(controller, policy=v.policy, residual_limit=v.residual_limit,
+                      value_limit=v.value_limit, hold_max_samples=v.hold_max_samples,
+                      check_costates=v.check_costates, reinit=v.reinit)
+
+
+def build_faults(scenario: Scenario) -> list:
+    """The :mod:`spacempc.faults` objects of the [faults] section, in the order the plant applies
+    them: actuation delay, thrust error, stuck thruster (inputs); measurement delay, then noise
+    (measurements); parameter mismatch. Empty when nothing is injected."""
+    from spacempc import faults as fl
+
+    f = scenario.faults
+    out: list = []
+    if f.actuation_delay_samples:
+        out.append(fl.ActuationDelay(f.actuation_delay_samples))
+    if any(e != 1.0 for e in f.thrust_scale):
+        out.append(fl.ThrustError(f.thrust_scale))
+    if f.stuck != "none":
+        i = f.stuck_index
+        sign = 1.0 if scenario.bounds.u_max_N[i] > 0 else -1.0  # the thruster's push direction
+        out.append(fl.StuckThruster(i, f.stuck, t_from_s=f.stuck_from_s,
+                                    on_force_N=sign * scenario.actuator.u_max_N))
+    if f.measurement_delay_samples:
+        out.append(fl.MeasurementDelay(f.measurement_delay_samples))
+    if any(e != 0.0 for e in f.noise_std):
+        out.append(fl.MeasurementNoise(f.noise_std, seed=f.noise_seed))
+    scale: dict[str, float] = {}
+    kind = scenario.kind
+    names = ["m"] if kind.n_bodies == 1 else [f"m{i + 1}" for i in range(kind.n_bodies)]
+    scale.update({n: v for n, v in zip(names, f.mass_scale) if v != 1.0})
+    for prefix, values in (("k", f.stiffness_scale), ("c", f.damping_scale)):
+        scale.update({f"{prefix}{i + 1}": v for i, v in enumerate(values or ()) if v != 1.0})
+    if scale:
+        out.append(fl.ParameterMismatch(scale=scale))
+    return out
 
 
 def build_actuator(scenario: Scenario):
@@ -1140,10 +1292,20 @@ def build_actuator(scenario: Scenario):
 
 def build_plant(scenario: Scenario, problem=None):
     """:class:`~spacempc.plant.RK4Plant` of the scenario's model (``problem``: an OCP or an
-    already compiled problem, to share the controller's kernels)."""
+    already compiled problem, to share the controller's kernels); a
+    :class:`~spacempc.faults.FaultyPlant` when the [faults] section injects anything."""
     from spacempc.plant import RK4Plant
 
     problem = build_ocp(scenario) if problem is None else problem
+    faults = build_faults(scenario)
+    if faults:
+        from spacempc.faults import FaultyPlant
+
+        try:
+            return FaultyPlant(problem, faults=faults, substeps=scenario.plant.substeps)
+        except (KeyError, ValueError, TypeError) as e:
+            raise ScenarioError(f"the plant rejected the faults: {e}", key="faults",
+                                source=scenario.source) from e
     return RK4Plant(problem, substeps=scenario.plant.substeps)
 
 
