@@ -125,6 +125,36 @@ def test_zero_horizon_equals_cgmres_initialisation(rigid_problem, chain_problem)
         np.testing.assert_allclose(u1, u, rtol=1e-4, atol=1e-4)
 
 
+def test_user_equality_constraint_and_time_dependence_agree_with_cgmres():
+    """A state-dependent user equality (its own multiplier), a box, and t in the cost."""
+    ocp = smp.OCP("eq_demo")
+    x1, x2 = ocp.states("x1 x2", units="m m/s")
+    u1, u2 = ocp.inputs("u1 u2", units="N N")
+    k = ocp.param("k", 0.3)
+    ocp.dynamics = [x2, u1 + u2 - k * sp.sin(x1)]
+    v1 = ocp.bound_input(u1, -1.0, 1.0)
+    ocp.stage_cost = ((x1 - sp.cos(ocp.t)) ** 2 + x2**2 + u1**2 + 2 * u2**2 + 0.1 * v1**2) / 2 - 0.05 * v1
+    ocp.terminal_cost = x1**2 + x2**2
+    ocp.constraints = [u2 - 0.2 * x1 * u1]
+    ocp.validate()
+    prob = smp.compile_ocp(ocp)
+    H, st = smp.Horizon(1.5), smp.SolverSettings(N=15)
+    t, x = 0.4, np.array([2.5, 1.0])
+    ip = IpoptNMPC(prob, H, st)
+    ip.init(t, x)
+    ip.update(t, x)
+    assert ip.stats.residual < 1e-7 and ip.stats.status == "ok"
+    assert np.abs(ip.stages[:, 0]).max() > 0.999  # the box is active
+    # From its own zero-horizon start, undamped Newton-GMRES lands here on another KKT point
+    # (one stage with a flipped dummy, a maximum in v); from 1 % off IPOPT's, it returns to it.
+    cg = smp.CGMRES(prob, H, st)
+    cg.init(t, x, solve=False)
+    cg.U[:] = ip.U * (1.0 + 0.01 * np.cos(np.arange(ip.U.size)))
+    assert cg.solve(t, x, tol=1e-11) < 1e-9
+    assert _close(ip.stages, cg.stages).max() < 1e-6
+    assert np.all(ip.stages[:, 2] > 0)  # -0.05 v selects positive dummies: the minimum
+
+
 # ---------------------------------------------------------------------- LQ vs Riccati
 A = np.array([[0.0, 1.0], [-0.5, -0.1]])
 B = np.array([[0.0], [1.0]])

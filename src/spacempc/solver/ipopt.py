@@ -231,7 +231,7 @@ class IpoptNMPC:
     params : dict, optional
         Parameter values overriding the problem's defaults (the controller's model).
     ipopt_options : dict, optional
-        IPOPT options (without the ``ipopt.`` prefix) overriding the defaults: ``print_level 0,
+        IPOPT options (the ``ipopt.`` prefix is optional) overriding the defaults: ``print_level 0,
         sb yes, tol 1e-8, acceptable_tol 1e-6, max_iter 200, warm_start_init_point yes,
         nlp_scaling_method none, linear_solver mumps``.
     zero_horizon_tol : float, optional
@@ -277,7 +277,8 @@ class IpoptNMPC:
         self.state_names, self.input_names = ocp.state_names, ocp.input_names
         self.input_lower, self.input_upper = ocp.input_lower, ocp.input_upper
         self._N = settings.N
-        self.ipopt_options = {**_DEFAULT_IPOPT, **(ipopt_options or {})}
+        user = {(k[6:] if str(k).startswith("ipopt.") else k): v for k, v in (ipopt_options or {}).items()}
+        self.ipopt_options = {**_DEFAULT_IPOPT, **user}
         self._core = self.problem.core("cgmres")
         self._cfg = np.array(
             [horizon.T_f, horizon.alpha, settings.h, settings.zeta_value, settings.dt, settings.breakdown_tol]
@@ -410,6 +411,7 @@ class IpoptNMPC:
             z, st = self._solve_zero_horizon(t, x, z0)
             if np.all(np.isfinite(z)):
                 self.U[:] = np.tile(z, self._N)
+                self._warm_start_from_U(t, x)  # X = x, lmd = phi_x(x) at every stage
             return st
         self._warm_start_from_U(t, x)
         sol = self._solver(x0=self._w, p=np.concatenate([[t, T], x, self.p]), lam_g0=self._lam_g, lam_x0=self._lam_x,
@@ -452,6 +454,7 @@ class IpoptNMPC:
         if not (st.get("success") and np.all(np.isfinite(z))):
             raise RuntimeError(f"IpoptNMPC.init: zero-horizon IPOPT solve failed ({st.get('return_status')})")
         self.U[:] = np.tile(z, self._N)
+        self._warm_start_from_U(t, x)
         self.initialised = True
         if solve and not self._is_zero_horizon(float(self.horizon(t))):
             self._solve(t, x)
@@ -512,6 +515,8 @@ class IpoptNMPC:
     @property
     def multiplier_costates(self) -> np.ndarray:
         """Costates ``lmd_1..lmd_N`` read from IPOPT's dynamics multipliers (``-lam_dyn``), ``(N, nx)``.
+
+        After a zero-horizon solve (``T = 0``, no dynamics rows) they are ``phi_x(x)``.
 
         At a converged solution they equal :meth:`predicted_costates` ``[1:]`` (the discrete
         costate recursion), which checks the multiplier mapping of the module notes.
