@@ -226,7 +226,7 @@ BAD_CONTENT = [
     ("bounds-length", "direct", _set("bounds", "u_max_N", [50.0]), "bounds.u_max_N"),
     ("deadband-negative", "direct", _set("actuator", "deadband_N", -1.0), "actuator.deadband_N"),
     ("deadband-above-umax", "direct", _set("actuator", "deadband_N", 60.0), "actuator.deadband_N"),
-    ("actuator-kind", "direct", _set("actuator", "kind", "pwm"), "actuator.kind"),
+    ("actuator-kind", "direct", _set("actuator", "kind", "bangbang"), "actuator.kind"),
     ("x0-length", "direct", _set("task", "x0", [0.0]), "task.x0"),
     ("x_target-missing", "direct", _delete("task", "x_target"), "task.x_target"),
     ("model-missing", "direct", _delete("model"), "model"),

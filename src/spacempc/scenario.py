@@ -289,6 +289,14 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
                **_NONNEG),
         _Field("S_f", "vec", None, unit="-", length="nx",
                doc="diagonal of the terminal weight S_f (default zeros: phi = 0)", **_NONNEG),
+        _Field("input_mode", "str", "pair", choices=("pair", "signed"),
+               doc="pair = the paper's two thruster inputs; signed = one signed force mapped onto "
+                   "the thruster pair (never both on)"),
+        _Field("w_opposing", "float", 0.0, unit="1/N^2",
+               doc="weight of -u1*u2 (opposing thrust at once); 0 = paper", **_NONNEG),
+        _Field("w_fuel", "float", 0.0, unit="1/N",
+               doc="weight of sum sqrt(u^2 + eps^2) - eps (smooth |u|, fuel); 0 = paper", **_NONNEG),
+        _Field("fuel_eps_N", "float", 1.0, unit="N", doc="smoothing eps of the fuel term", **_POS),
     ),
     "bounds": (
         _Field("u_min_N", "vec", (0.0, -50.0), unit="N", length="nu", doc="lower input bounds"),
@@ -315,10 +323,26 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
                doc="growth rate: T(t) = T_f (1 - exp(-alpha t)); 0 = fixed horizon T_f", **_NONNEG),
     ),
     "actuator": (
-        _Field("kind", "str", "onoff", choices=("onoff", "ideal"),
-               doc="onoff = ON-OFF thrusters with deadband (eq. 4-5), ideal = u_mpc applied"),
+        _Field("kind", "str", "onoff", choices=("onoff", "ideal", "schmitt", "pwpf", "pwm"),
+               doc="onoff = ON-OFF thrusters with deadband (eq. 4-5), ideal = u_mpc applied, "
+                   "schmitt = hysteresis, pwpf = pulse-width pulse-frequency, pwm = pulse width"),
         _Field("u_max_N", "float", 50.0, unit="N", doc="thrust of one ON thruster", **_POS),
-        _Field("deadband_N", "float", 5.0, unit="N", doc="trigger level f_t", **_NONNEG),
+        _Field("deadband_N", "float", 5.0, unit="N",
+               doc="trigger level f_t (onoff; the switch-on level of schmitt)", **_NONNEG),
+        _Field("off_N", "float", 2.5, unit="N", doc="schmitt: switch-off level (<= deadband_N)",
+               **_NONNEG),
+        _Field("pwpf_gain", "float", 4.5, unit="-", doc="pwpf: filter gain K_m", **_POS),
+        _Field("pwpf_tau_s", "float", 2.0, unit="s", doc="pwpf: filter time constant", **_POS),
+        _Field("pwpf_on", "float", 0.45, unit="-", doc="pwpf: switch-on level (fraction of u_max)",
+               **_NONNEG),
+        _Field("pwpf_off", "float", 0.15, unit="-",
+               doc="pwpf: switch-off level (fraction of u_max, < pwpf_on)", **_NONNEG),
+        _Field("pwm_slots", "int", 10, lo=1, hi=10_000, doc="pwm: valve slots per sampling period"),
+        _Field("min_on_s", "float", 0.0, unit="s", doc="minimum on-time (impulse bit / u_max)",
+               **_NONNEG),
+        _Field("min_off_s", "float", 0.0, unit="s", doc="minimum off-time", **_NONNEG),
+        _Field("isp_s", "float", 220.0, unit="s",
+               doc="specific impulse, for propellant_kg = impulse / (Isp g0)", **_POS),
     ),
     "plant": (
         _Field("substeps", "int", 1, lo=1, doc="RK4 steps per actuator sub-interval"),
@@ -434,6 +458,10 @@ class Cost:
     g1: float
     S_f: Vec
     w_gap: float | None = None  # chain only
+    input_mode: str = "pair"
+    w_opposing: float = 0.0
+    w_fuel: float = 0.0
+    fuel_eps_N: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -466,6 +494,15 @@ class Actuator:
     kind: str
     u_max_N: float
     deadband_N: float
+    off_N: float = 2.5
+    pwpf_gain: float = 4.5
+    pwpf_tau_s: float = 2.0
+    pwpf_on: float = 0.45
+    pwpf_off: float = 0.15
+    pwm_slots: int = 10
+    min_on_s: float = 0.0
+    min_off_s: float = 0.0
+    isp_s: float = 220.0
 
 
 @dataclass(frozen=True)
@@ -1055,6 +1092,24 @@ def _validate(data: Mapping[str, Any], *, default_name: str, source: str | None)
             f"(the thrusters would never fire), got {_num(act['deadband_N'])}",
             key="actuator.deadband_N",
         )
+    if act["kind"] == "schmitt" and act["off_N"] > act["deadband_N"]:
+        raise ScenarioError(
+            f"expected a switch-off level <= actuator.deadband_N = {_num(act['deadband_N'])} N "
+            f"(the switch-on level), got {_num(act['off_N'])}",
+            key="actuator.off_N",
+        )
+    if act["pwpf_off"] >= act["pwpf_on"]:
+        raise ScenarioError(
+            f"expected a switch-off level < actuator.pwpf_on = {_num(act['pwpf_on'])}, "
+            f"got {_num(act['pwpf_off'])}",
+            key="actuator.pwpf_off",
+        )
+    if cost["input_mode"] == "signed" and cost["w_opposing"] > 0:
+        raise ScenarioError(
+            "expected 0 with cost.input_mode = 'signed' (one signed input has no opposing pair), "
+            f"got {_num(cost['w_opposing'])}",
+            key="cost.w_opposing",
+        )
     sim = sections["simulation"]
     if sim["duration_s"] < sim["dt_s"]:
         raise ScenarioError(
@@ -1143,6 +1198,7 @@ class Built:
         meta = {"scenario": s.name, "model": s.model.kind, "description": s.scenario.description}
         if s.task.gap_m is not None:
             meta["nominal_gap_m"] = s.task.gap_m
+        meta["isp_s"] = s.actuator.isp_s
         return meta
 
     def simulate(self):
@@ -1155,11 +1211,15 @@ class Built:
         )
 
 
-def build_ocp(scenario: Scenario):
-    """The symbolic :class:`~spacempc.ocp.OCP` of the scenario's model and cost."""
+def build_ocp(scenario: Scenario, *, plant: bool = False):
+    """The symbolic :class:`~spacempc.ocp.OCP` of the scenario's model and cost (``plant``: the
+    paper's two-thruster model without remedy terms, what the simulated plant integrates)."""
     from spacempc import models
 
     s = scenario
+    remedies = {} if plant else dict(
+        w_opposing=s.cost.w_opposing, w_fuel=s.cost.w_fuel, fuel_eps_N=s.cost.fuel_eps_N,
+        signed_input=s.cost.input_mode == "signed")
     common = dict(
         Q=s.cost.Q,
         R=s.cost.R,
@@ -1169,6 +1229,7 @@ def build_ocp(scenario: Scenario):
         u_max=s.bounds.u_max_N,
         x_target=s.task.x_target,
         S_f=s.cost.S_f,
+        **remedies,
     )
     builder = getattr(models, s.kind.builder)
     if s.model.kind == "rigid":
@@ -1224,9 +1285,18 @@ def build_controller(scenario: Scenario, ocp=None):
     if scenario.solver.kind == "cgmres":
         from spacempc.solver import CGMRES
 
+        # pass the OCP's own parameter values: compiled kernels are shared by problems of the
+        # same structure, whose default values may differ (e.g. two fuel weights)
+        params = dict(zip(ocp.param_names, [float(v) for v in ocp.param_defaults])) \
+            if hasattr(ocp, "param_defaults") else None
         try:
-            return build_supervisor(scenario, CGMRES(ocp, build_horizon(scenario),
-                                                     build_settings(scenario)))
+            ctrl = build_supervisor(scenario, CGMRES(ocp, build_horizon(scenario),
+                                                     build_settings(scenario), params=params))
+            if scenario.cost.input_mode == "signed":
+                from spacempc.actuators import SignedToPair
+
+                ctrl = SignedToPair(ctrl)
+            return ctrl
         except NotImplementedError as e:
             key = "solver.shooting" if scenario.solver.shooting != "single" else "solver.derivatives"
             raise ScenarioError(f"not available yet: {e}", key=key,
@@ -1287,7 +1357,15 @@ def build_actuator(scenario: Scenario):
     a = scenario.actuator
     if a.kind == "ideal":
         return actuators.Ideal()
-    return actuators.OnOffDeadband(u_max=a.u_max_N, deadband=a.deadband_N, directions=(+1, -1))
+    timing = dict(directions=(+1, -1), min_on_s=a.min_on_s, min_off_s=a.min_off_s, isp_s=a.isp_s)
+    if a.kind == "schmitt":
+        return actuators.Schmitt(u_max=a.u_max_N, on_N=a.deadband_N, off_N=a.off_N, **timing)
+    if a.kind == "pwpf":
+        return actuators.PWPF(u_max=a.u_max_N, gain=a.pwpf_gain, tau_s=a.pwpf_tau_s, on=a.pwpf_on,
+                              off=a.pwpf_off, **timing)
+    if a.kind == "pwm":
+        return actuators.PWM(u_max=a.u_max_N, substeps=a.pwm_slots, **timing)
+    return actuators.OnOffDeadband(u_max=a.u_max_N, deadband=a.deadband_N, **timing)
 
 
 def build_plant(scenario: Scenario, problem=None):
@@ -1344,7 +1422,9 @@ def build(scenario: Scenario) -> Built:
         scenario=scenario,
         ocp=ocp,
         controller=controller,
-        plant=build_plant(scenario, getattr(controller, "problem", ocp)),
+        plant=build_plant(scenario, build_ocp(scenario, plant=True)
+                          if scenario.cost.input_mode == "signed" or scenario.cost.w_opposing
+                          or scenario.cost.w_fuel else getattr(controller, "problem", ocp)),
         actuator=build_actuator(scenario),
         x0=np.asarray(scenario.task.x0, dtype=np.float64),
         x_target=np.asarray(scenario.task.x_target, dtype=np.float64),
