@@ -373,6 +373,8 @@ class Result:
                 ``None`` if none.
             ``time_both_on_s``
                 Time during which both thrusters of an opposing pair are on (s), summed over pairs.
+            ``propellant_kg``
+                ``impulse_Ns / (Isp g0)`` (kg), only when ``meta["isp_s"]`` (s) is given.
             ``max_gap_error_m``
                 ``max |x[i] - x[j] - nominal|`` over time and pairs (m); omitted without gaps.
             ``max_residual``, ``final_residual``, ``median_residual``
@@ -467,6 +469,11 @@ class Result:
         m["shortest_pulse_s"] = float(min(pulses)) if pulses else None
         pairs = [(a, b) for a, b in task.opposing if 0 <= a < nu and 0 <= b < nu and a != b]
         m["time_both_on_s"] = float(sum(np.sum(on[:, a] & on[:, b]) for a, b in pairs) * h) if pairs else None
+        isp = self.meta.get("isp_s")
+        if isp is not None and np.isfinite(float(isp)) and float(isp) > 0:
+            from spacempc.actuators import propellant_kg
+
+            m["propellant_kg"] = propellant_kg(m["impulse_Ns"], float(isp))
 
         # gaps
         if task.gaps:
