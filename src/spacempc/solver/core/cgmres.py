@@ -14,7 +14,7 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine
 
-from .linear import base_values, carve, linearize, sweep
+from .linear import apply_pinv, base_values, carve, condensation, sweep
 from .problem import NU, NUC, NX, f
 from .shooting import F
 
@@ -159,7 +159,8 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     :func:`linear.sweep`: ``mode`` 0 exact (generated second derivatives), 1 finite differences.
     Single shooting (``multiple == 0``) runs GMRES over all stage rows ``(u, v, mu)``; multiple
     shooting carries independent ``X``, ``LMD`` and condenses the dummies and multipliers, so
-    GMRES runs over the inputs ``u`` only. ``D`` is scratch ``(2, N + 1, NX)``.
+    GMRES runs over the inputs ``u`` only, right-preconditioned by the stages' condensed
+    Hessians. ``D`` is scratch ``(2, N + 1, NX)``, ``W`` the workspace of :func:`linear.carve`.
 
     Returns ``(residual, Krylov vectors used)``: ``||H_z||`` for single shooting, and
     ``sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2)`` for multiple shooting.
@@ -172,7 +173,7 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     tol = cfg[5]
     N = U.shape[0] // NUC
     ws, _ = carve(W, N)
-    RU, RX, RL = ws[10], ws[11], ws[12]
+    RU, RX, RL, dZ = ws[2], ws[3], ws[4], ws[8]
     T = horizon_length(t, T_f, alpha)
     Tdot = horizon_rate(t, T_f, alpha)
     condense = multiple != 0
@@ -180,14 +181,14 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     nk = N * NU if condense else N * NUC
     dX = D[0]
     dL = D[1]
-    dZ = vecs[2].reshape((N, NUC))
     if condense:
         for j in range(NX):
             X[0, j] = x[j]
     else:
         F(U, x, t, T, p, X, LMD, xs[2], vecs[0])
     base_values(t, T, U, X, LMD, p, ws, condense)
-    linearize(t, T, U, X, LMD, p, ws, mode, condense, h)
+    if condense:
+        condensation(t, T, U, X, LMD, p, ws, mode, h)
     dx0 = xs[0]
     zero = xs[1]
     f(t, x, U[0:NUC], p, dx0)
@@ -202,11 +203,13 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
         for i in range(nk):
             du[i] = dU[i]
     r = vecs[1][:nk]
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, r)
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, r)
     for i in range(nk):
         r[i] = -r[i]
-    # GMRES(kmax) on A v = sweep(v; no forcing), warm-started at the previous rate
+    # GMRES(kmax) on A v = sweep(v; no forcing), warm-started at the previous rate; multiple
+    # shooting is right-preconditioned by the stages' condensed Hessians (A P^-1 y = r, x = P^-1 y)
     kmax = V.shape[0] - 1
+    pv = vecs[0][:nk]
     cg = small[0]
     sn = small[1]
     g = small[2]
@@ -220,13 +223,25 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
             V[0, i] = r[i] * inv
         g[0] = beta
         for k in range(kmax):
-            sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, w)
+            if condense:
+                apply_pinv(ws, V[k], pv)
+                sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
+            else:
+                sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
             m = k + 1
             if arnoldi_givens(V, Hm, cg, sn, g, k, w, tol * beta):
                 break
-        gmres_combine(V, Hm, g, m, y, du)
+        if condense:
+            for i in range(nk):
+                w[i] = 0.0
+            gmres_combine(V, Hm, g, m, y, w)
+            apply_pinv(ws, w, pv)
+            for i in range(nk):
+                du[i] += pv[i]
+        else:
+            gmres_combine(V, Hm, g, m, y, du)
     # the rates of every unknown along the solved input rate
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, w)
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
     res2 = 0.0
     for i in range(N):
         for k in range(NUC):

@@ -4,22 +4,23 @@ One forward and one backward sweep give the directional derivative of the discre
 optimality conditions with respect to ``(U, x0, t)`` at a base point ``(U, X, LMD)``:
 
     dX_0 = dx0
-    dX_{i+1} = dX_i + dtau (f_x dX_i + f_z dZ_i + f_t tdot_i) + ddtau f_i       + cs zeta RX_i
-    dL_N     = phi_xx dX_N + phi_xt tdot_N                                     + cs zeta RL_N
-    dL_i     = dL_{i+1} + dtau (H_xx dX_i + H_xz dZ_i + f_x' dL_{i+1} + H_xt tdot_i)
-               + ddtau H_x,i                                                   + cs zeta RL_i
-    G_i      = H_zx dX_i + H_zz dZ_i + f_z' dL_{i+1} + H_zt tdot_i               + cu zeta RU_i
+    dX_{i+1} = dX_i + dtau df_i + ddtau f_i                   + cs zeta RX_i
+    dL_N     = d(phi_x)_N                                      + cs zeta RL_N
+    dL_i     = dL_{i+1} + dtau d(H_x)_i + ddtau H_x,i          + cs zeta RL_i
+    G_i      = d(H_z)_i                                        + cu zeta RU_i
 
-with ``tdot_i = s (1 + i T'/N)`` and ``ddtau = s T'/N`` (``s = 1`` includes the explicit time
-dependence, ``s = 0`` leaves it out). Single shooting uses ``cs = 0`` (``X``, ``LMD`` follow
-from ``U``); multiple shooting carries the residuals ``RX`` (state), ``RL`` (costate), ``RU``
-(``H_z``) of its independent ``X``, ``LMD`` and, with ``condense``, eliminates the dummy inputs
-and multipliers ``w`` stage by stage from their own rows ``G_i[w] = 0``, so the output and the
-Krylov space hold only the inputs ``u``.
+where ``d(.)_i`` is the derivative of the kernel at stage ``i`` along
+``(tdot_i, dX_i, dZ_i, dL_{i+1})``, ``tdot_i = s (1 + i T'/N)`` and ``ddtau = s T'/N``
+(``s = 1`` includes the explicit time dependence and the growth of the horizon, ``s = 0``
+leaves them out). Single shooting uses ``cs = 0`` (``X``, ``LMD`` follow from ``U``); multiple
+shooting carries the residuals ``RX`` (states), ``RL`` (costates) and ``RU`` (``H_z``) of its
+independent ``X``, ``LMD``, and with ``condense`` eliminates the dummy inputs and multipliers
+``w`` stage by stage from their own rows ``G_i[w] = 0``, so that the output and the Krylov
+space hold only the inputs ``u``.
 
-``mode`` 0 (exact) uses the Jacobian blocks of :func:`linearize` (generated second derivatives);
-``mode`` 1 (finite differences) re-evaluates the first-order kernels at the base point moved by
-``h`` along the direction (the Jacobian of ``w``'s rows, needed to condense, by differences too).
+``mode`` 0 (exact) calls the generated directional-derivative kernels (``f_dir``,
+``hxhu_dir``, ``phix_dir``); ``mode`` 1 (finite differences) re-evaluates the first-order
+kernels at the base point moved by ``h`` along the direction.
 """
 
 import math
@@ -28,58 +29,22 @@ from numba import njit
 
 from spacempc._jit import FASTMATH
 
-from .problem import (
-    NU,
-    NUC,
-    NW,
-    NX,
-    f,
-    ft,
-    fu,
-    fx,
-    hu,
-    hut,
-    hxhu,
-    hxt,
-    hxu,
-    hxx,
-    huu,
-    phix,
-    phixt,
-    phixx,
-)
+from .problem import NU, NUC, NW, NX, f, f_dir, hu, huu, hxhu, hxhu_dir, phix, phix_dir
 
-NWS = max(NW, 1)  # keep array shapes non-degenerate when a problem has no dummies/multipliers
+NWS = max(NW, 1)  # keeps array shapes non-degenerate for problems without dummies/multipliers
 
 
 @njit(cache=True)
 def workspace_size(N):
-    """Length of the flat float workspace :func:`carve` cuts into views."""
-    per_stage = 2 * NX * NX + 2 * NX * NUC + NUC * NUC + 6 * NX + 2 * NUC + NWS * NWS
-    return N * per_stage + NX * NX + 6 * NX + 2 * NUC + NWS * 3 + NWS * NWS
+    """Length of the flat float workspace that :func:`carve` cuts into views."""
+    per_stage = 4 * NX + 2 * NUC + NUC * NUC + NWS * NWS + NU * NU
+    return N * per_stage + 6 * NX + 3 * NUC + NWS + NWS * NWS + NU * NU
 
 
 @njit(cache=True)
 def carve(W, N):
-    """Views of the workspace: Jacobian blocks, base values, residuals, condensation inverses,
-    and the number of entries used (equal to :func:`workspace_size`)."""
+    """Views of the workspace and the number of entries used (= :func:`workspace_size`)."""
     o = 0
-    JFX = W[o:o + N * NX * NX].reshape((N, NX, NX))
-    o += N * NX * NX
-    JFU = W[o:o + N * NX * NUC].reshape((N, NX, NUC))
-    o += N * NX * NUC
-    JHXX = W[o:o + N * NX * NX].reshape((N, NX, NX))
-    o += N * NX * NX
-    JHXU = W[o:o + N * NX * NUC].reshape((N, NX, NUC))
-    o += N * NX * NUC
-    JHUU = W[o:o + N * NUC * NUC].reshape((N, NUC, NUC))
-    o += N * NUC * NUC
-    JFT = W[o:o + N * NX].reshape((N, NX))
-    o += N * NX
-    JHXT = W[o:o + N * NX].reshape((N, NX))
-    o += N * NX
-    JHUT = W[o:o + N * NUC].reshape((N, NUC))
-    o += N * NUC
     FI = W[o:o + N * NX].reshape((N, NX))
     o += N * NX
     HXI = W[o:o + N * NX].reshape((N, NX))
@@ -90,37 +55,35 @@ def carve(W, N):
     o += N * NX
     RL = W[o:o + (N + 1) * NX].reshape((N + 1, NX))
     o += (N + 1) * NX
+    HZZ = W[o:o + N * NUC * NUC].reshape((N, NUC, NUC))
+    o += N * NUC * NUC
     WINV = W[o:o + N * NWS * NWS].reshape((N, NWS, NWS))
     o += N * NWS * NWS
-    PXX = W[o:o + NX * NX].reshape((NX, NX))
-    o += NX * NX
-    PXT = W[o:o + NX]
-    o += NX
+    PINV = W[o:o + N * NU * NU].reshape((N, NU, NU))
+    o += N * NU * NU
+    dZ = W[o:o + N * NUC].reshape((N, NUC))
+    o += N * NUC
     PX = W[o:o + NX]
     o += NX
-    tmpx = W[o:o + NX]
+    tx = W[o:o + 3 * NX].reshape((3, NX))
+    o += 3 * NX
+    zx = W[o:o + NX]
     o += NX
-    tmpx2 = W[o:o + NX]
-    o += NX
-    tmpx3 = W[o:o + NX]
-    o += NX
-    tmpz = W[o:o + NUC]
-    o += NUC
-    tmpz2 = W[o:o + NUC]
-    o += NUC
-    tmpw = W[o:o + NWS * 3].reshape((3, NWS))
-    o += NWS * 3
+    tz = W[o:o + 3 * NUC].reshape((3, NUC))
+    o += 3 * NUC
+    tw = W[o:o + NWS]
+    o += NWS
     Hww = W[o:o + NWS * NWS].reshape((NWS, NWS))
     o += NWS * NWS
-    views = (JFX, JFU, JHXX, JHXU, JHUU, JFT, JHXT, JHUT, FI, HXI, RU, RX, RL, WINV, PXX, PXT, PX, tmpx, tmpx2, tmpz, tmpz2, tmpw, Hww, tmpx3)
-    return views, o
+    S = W[o:o + NU * NU].reshape((NU, NU))
+    o += NU * NU
+    return (FI, HXI, RU, RX, RL, HZZ, WINV, PINV, dZ, PX, tx, zx, tz, tw, Hww, S), o
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def invert_small(A, out, n):
-    """``out = inv(A[:n, :n])`` by Gauss–Jordan with partial pivoting (``A`` is overwritten);
-    ``False`` if singular."""
-    M = A
+def invert_small(M, out, n):
+    """``out = inv(M[:n, :n])`` by Gauss–Jordan with partial pivoting (``M`` is overwritten);
+    returns ``False`` if the matrix is singular."""
     for i in range(n):
         for j in range(n):
             out[i, j] = 1.0 if i == j else 0.0
@@ -153,9 +116,9 @@ def invert_small(A, out, n):
 
 @njit(cache=True, fastmath=FASTMATH)
 def base_values(t, T, U, X, LMD, p, ws, multiple):
-    """At the base point: ``f_i``, ``H_x,i``, ``H_z,i`` (= F), ``phi_x``; with ``multiple`` also
-    the residuals of the state and costate equations of independent ``X``, ``LMD``."""
-    FI, HXI, RU, RX, RL, PX = ws[8], ws[9], ws[10], ws[11], ws[12], ws[16]
+    """At the base point: ``f_i``, ``H_x,i``, ``H_z,i`` (= F), ``phi_x``; with ``multiple``
+    also the residuals of the state and costate equations of independent ``X``, ``LMD``."""
+    FI, HXI, RU, RX, RL, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[9]
     N = FI.shape[0]
     dtau = T / N
     for i in range(N):
@@ -164,177 +127,166 @@ def base_values(t, T, U, X, LMD, p, ws, multiple):
         f(ti, X[i], z, p, FI[i])
         hxhu(ti, X[i], z, LMD[i + 1], p, HXI[i], RU[i])
     phix(t + T, X[N], p, PX)
-    if multiple:
-        for i in range(N):
-            for j in range(NX):
+    for i in range(N):
+        for j in range(NX):
+            if multiple:
                 RX[i, j] = X[i, j] + dtau * FI[i, j] - X[i + 1, j]
                 RL[i, j] = LMD[i + 1, j] + dtau * HXI[i, j] - LMD[i, j]
-        for j in range(NX):
-            RL[N, j] = PX[j] - LMD[N, j]
-    else:
-        for i in range(N):
-            for j in range(NX):
+            else:
                 RX[i, j] = 0.0
                 RL[i, j] = 0.0
-        for j in range(NX):
-            RL[N, j] = 0.0
+    for j in range(NX):
+        RL[N, j] = PX[j] - LMD[N, j] if multiple else 0.0
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def linearize(t, T, U, X, LMD, p, ws, mode, condense, h):
-    """Jacobian blocks at the base point (mode 0), and the inverses of ``H_ww`` per stage for
-    condensing (exact in mode 0, by differences of ``H_z`` in mode 1). ``False`` if singular."""
-    JFX, JFU, JHXX, JHXU, JHUU, JFT, JHXT, JHUT = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
-    RU, WINV, PXX, PXT = ws[10], ws[13], ws[14], ws[15]
-    tmpz, tmpz2 = ws[19], ws[20]
-    N = JFX.shape[0]
+def condensation(t, T, U, X, LMD, p, ws, mode, h):
+    """Per stage: ``inv(H_ww)`` to condense the dummies/multipliers ``w``, and the block-Jacobi
+    preconditioner ``inv(H_uu - H_uw inv(H_ww) H_wu)`` (the stage's condensed Hessian, the
+    coupling through the dynamics left out). ``H_zz`` is exact (mode 0) or by differences of
+    ``H_z`` (mode 1). Returns ``False`` if some ``H_ww`` is singular."""
+    RU, HZZ, WINV, PINV, tz, Hww, S = ws[2], ws[5], ws[6], ws[7], ws[12], ws[14], ws[15]
+    N = RU.shape[0]
     dtau = T / N
     ok = True
-    if mode == 0:
-        for i in range(N):
-            ti = t + i * dtau
-            z = U[i * NUC:(i + 1) * NUC]
-            fx(ti, X[i], z, p, JFX[i])
-            fu(ti, X[i], z, p, JFU[i])
-            hxx(ti, X[i], z, LMD[i + 1], p, JHXX[i])
-            hxu(ti, X[i], z, LMD[i + 1], p, JHXU[i])
-            huu(ti, X[i], z, LMD[i + 1], p, JHUU[i])
-            ft(ti, X[i], z, p, JFT[i])
-            hxt(ti, X[i], z, LMD[i + 1], p, JHXT[i])
-            hut(ti, X[i], z, LMD[i + 1], p, JHUT[i])
-        phixx(t + T, X[N], p, PXX)
-        phixt(t + T, X[N], p, PXT)
-    if condense and NW > 0:
-        Hww = ws[22]
-        for i in range(N):
-            ti = t + i * dtau
-            if mode == 0:
-                for a in range(NW):
-                    for b in range(NW):
-                        Hww[a, b] = JHUU[i, NU + a, NU + b]
-            else:
-                z = U[i * NUC:(i + 1) * NUC]
+    for i in range(N):
+        ti = t + i * dtau
+        z = U[i * NUC:(i + 1) * NUC]
+        H = HZZ[i]
+        if mode == 0:
+            huu(ti, X[i], z, LMD[i + 1], p, H)
+        else:
+            for b in range(NUC):
+                for k in range(NUC):
+                    tz[0, k] = z[k]
+                tz[0, b] += h
+                hu(ti, X[i], tz[0], LMD[i + 1], p, tz[1])
+                for a in range(NUC):
+                    H[a, b] = (tz[1, a] - RU[i, a]) / h
+        if NW > 0:
+            for a in range(NW):
                 for b in range(NW):
-                    for k in range(NUC):
-                        tmpz[k] = z[k]
-                    tmpz[NU + b] += h
-                    hu(ti, X[i], tmpz, LMD[i + 1], p, tmpz2)
-                    for a in range(NW):
-                        Hww[a, b] = (tmpz2[NU + a] - RU[i, NU + a]) / h
+                    Hww[a, b] = H[NU + a, NU + b]
             if not invert_small(Hww, WINV[i], NW):
                 ok = False
+        for a in range(NU):
+            for b in range(NU):
+                acc = H[a, b]
+                for c in range(NW):
+                    for d in range(NW):
+                        acc -= H[a, NU + c] * WINV[i, c, d] * H[NU + d, b]
+                S[a, b] = acc
+        if not invert_small(S, PINV[i], NU):
+            for a in range(NU):
+                for b in range(NU):
+                    PINV[i, a, b] = 1.0 if a == b else 0.0
     return ok
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, dZ, out):
-    """Directional derivative of the optimality conditions (module docstring); fills ``dX``,
-    ``dL``, ``dZ`` (the full stage direction, ``w`` rows solved when condensing) and ``out``
-    (``G`` over all stage rows, or over the input rows only when condensing)."""
-    JFX, JFU, JHXX, JHXU, JHUU, JFT, JHXT, JHUT = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7]
-    FI, HXI, RU, RX, RL, WINV, PXX, PXT, PX = ws[8], ws[9], ws[10], ws[11], ws[12], ws[13], ws[14], ws[15], ws[16]
-    tmpx, tmpx2, tmpz, tmpz2, tmpw, tmpx3 = ws[17], ws[18], ws[19], ws[20], ws[21], ws[23]
+def apply_pinv(ws, v, out):
+    """``out = P^-1 v`` with the block-Jacobi preconditioner of :func:`condensation`."""
+    PINV = ws[7]
+    N = PINV.shape[0]
+    for i in range(N):
+        for a in range(NU):
+            acc = 0.0
+            for b in range(NU):
+                acc += PINV[i, a, b] * v[i * NU + b]
+            out[i * NU + a] = acc
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, out):
+    """Directional derivative of the optimality conditions (see the module docstring).
+
+    Fills ``dX``, ``dL``, the full stage direction ``ws[8]`` (``dZ``, with the ``w`` rows solved
+    when condensing) and ``out`` (``G`` over all stage rows, or the input rows only when
+    condensing).
+    """
+    FI, HXI, RU, RX, RL, WINV, dZ, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[6], ws[8], ws[9]
+    tx, zx, tz, tw = ws[10], ws[11], ws[12], ws[13]
+    tx0, tx1, tx2, tz0, tz1 = tx[0], tx[1], tx[2], tz[0], tz[1]
     N = FI.shape[0]
     dtau = T / N
     ddtau = s * Tdot / N
     inv_h = 1.0 / h
     for j in range(NX):
         dX[0, j] = dx0[j]
+        zx[j] = 0.0
     # ---------------------------------------------------------------- forward
     for i in range(N):
         ti = t + i * dtau
         tdot = s * (1.0 + i * Tdot / N)
         z = U[i * NUC:(i + 1) * NUC]
         if condense:
-            for k in range(NU):
-                dZ[i, k] = dz[i * NU + k]
+            for k in range(NUC):
+                dZ[i, k] = dz[i * NU + k] if k < NU else 0.0
             if NW > 0:
-                # rhs_w = -(cu zeta RU_w + H_wx dX_i + H_wu du_i + H_wt tdot)
-                rw = tmpw[0]
+                # w rows: H_ww dw = -(cu zeta RU_w + d(H_w) along (tdot, dX_i, (du_i, 0)))
                 if mode == 0:
-                    for a in range(NW):
-                        r = cu * zeta * RU[i, NU + a] + JHUT[i, NU + a] * tdot
-                        for j in range(NX):
-                            r += JHXU[i, j, NU + a] * dX[i, j]
-                        for b in range(NU):
-                            r += JHUU[i, NU + a, b] * dZ[i, b]
-                        rw[a] = -r
+                    hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], zx, tx2, tz1)
                 else:
                     for j in range(NX):
-                        tmpx[j] = X[i, j] + h * dX[i, j]
+                        tx0[j] = X[i, j] + h * dX[i, j]
                     for k in range(NUC):
-                        tmpz[k] = z[k]
-                    for k in range(NU):
-                        tmpz[k] += h * dZ[i, k]
-                    hu(ti + h * tdot, tmpx, tmpz, LMD[i + 1], p, tmpz2)
-                    for a in range(NW):
-                        rw[a] = -(cu * zeta * RU[i, NU + a] + (tmpz2[NU + a] - RU[i, NU + a]) * inv_h)
+                        tz0[k] = z[k] + h * dZ[i, k]
+                    hu(ti + h * tdot, tx0, tz0, LMD[i + 1], p, tz1)
+                    for k in range(NUC):
+                        tz1[k] = (tz1[k] - RU[i, k]) * inv_h
+                for a in range(NW):
+                    tw[a] = -(cu * zeta * RU[i, NU + a] + tz1[NU + a])
                 for a in range(NW):
                     acc = 0.0
                     for b in range(NW):
-                        acc += WINV[i, a, b] * rw[b]
+                        acc += WINV[i, a, b] * tw[b]
                     dZ[i, NU + a] = acc
         else:
             for k in range(NUC):
                 dZ[i, k] = dz[i * NUC + k]
         if mode == 0:
-            for j in range(NX):
-                acc = JFT[i, j] * tdot
-                for k in range(NX):
-                    acc += JFX[i, j, k] * dX[i, k]
-                for k in range(NUC):
-                    acc += JFU[i, j, k] * dZ[i, k]
-                dX[i + 1, j] = dX[i, j] + dtau * acc + ddtau * FI[i, j] + cs * zeta * RX[i, j]
+            f_dir(ti, X[i], z, p, tdot, dX[i], dZ[i], tx1)
         else:
             for j in range(NX):
-                tmpx[j] = X[i, j] + h * dX[i, j]
+                tx0[j] = X[i, j] + h * dX[i, j]
             for k in range(NUC):
-                tmpz[k] = z[k] + h * dZ[i, k]
-            f(ti + h * tdot, tmpx, tmpz, p, tmpx2)
+                tz0[k] = z[k] + h * dZ[i, k]
+            f(ti + h * tdot, tx0, tz0, p, tx1)
             for j in range(NX):
-                dX[i + 1, j] = dX[i, j] + dtau * (tmpx2[j] - FI[i, j]) * inv_h + ddtau * FI[i, j] + cs * zeta * RX[i, j]
+                tx1[j] = (tx1[j] - FI[i, j]) * inv_h
+        for j in range(NX):
+            dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j] + cs * zeta * RX[i, j]
     # ---------------------------------------------------------------- backward
     tdotN = s * (1.0 + Tdot)
     if mode == 0:
-        for j in range(NX):
-            acc = PXT[j] * tdotN
-            for k in range(NX):
-                acc += PXX[j, k] * dX[N, k]
-            dL[N, j] = acc + cs * zeta * RL[N, j]
+        phix_dir(t + T, X[N], p, tdotN, dX[N], tx1)
     else:
         for j in range(NX):
-            tmpx[j] = X[N, j] + h * dX[N, j]
-        phix(t + T + h * tdotN, tmpx, p, tmpx2)
+            tx0[j] = X[N, j] + h * dX[N, j]
+        phix(t + T + h * tdotN, tx0, p, tx1)
         for j in range(NX):
-            dL[N, j] = (tmpx2[j] - PX[j]) * inv_h + cs * zeta * RL[N, j]
+            tx1[j] = (tx1[j] - PX[j]) * inv_h
+    for j in range(NX):
+        dL[N, j] = tx1[j] + cs * zeta * RL[N, j]
     nout = NU if condense else NUC
     for i in range(N - 1, -1, -1):
         ti = t + i * dtau
         tdot = s * (1.0 + i * Tdot / N)
+        z = U[i * NUC:(i + 1) * NUC]
         if mode == 0:
-            for k in range(nout):
-                acc = JHUT[i, k] * tdot + cu * zeta * RU[i, k]
-                for j in range(NX):
-                    acc += JHXU[i, j, k] * dX[i, j] + JFU[i, j, k] * dL[i + 1, j]
-                for m in range(NUC):
-                    acc += JHUU[i, k, m] * dZ[i, m]
-                out[i * nout + k] = acc
-            for j in range(NX):
-                acc = JHXT[i, j] * tdot
-                for k in range(NX):
-                    acc += JHXX[i, j, k] * dX[i, k] + JFX[i, k, j] * dL[i + 1, k]
-                for k in range(NUC):
-                    acc += JHXU[i, j, k] * dZ[i, k]
-                dL[i, j] = dL[i + 1, j] + dtau * acc + ddtau * HXI[i, j] + cs * zeta * RL[i, j]
+            hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], dL[i + 1], tx2, tz1)
         else:
-            z = U[i * NUC:(i + 1) * NUC]
             for j in range(NX):
-                tmpx[j] = X[i, j] + h * dX[i, j]
-                tmpx2[j] = LMD[i + 1, j] + h * dL[i + 1, j]
+                tx0[j] = X[i, j] + h * dX[i, j]
+                tx1[j] = LMD[i + 1, j] + h * dL[i + 1, j]
             for k in range(NUC):
-                tmpz[k] = z[k] + h * dZ[i, k]
-            hxhu(ti + h * tdot, tmpx, tmpz, tmpx2, p, tmpx3, tmpz2)
-            for k in range(nout):
-                out[i * nout + k] = (tmpz2[k] - RU[i, k]) * inv_h + cu * zeta * RU[i, k]
+                tz0[k] = z[k] + h * dZ[i, k]
+            hxhu(ti + h * tdot, tx0, tz0, tx1, p, tx2, tz1)
             for j in range(NX):
-                dL[i, j] = dL[i + 1, j] + dtau * (tmpx3[j] - HXI[i, j]) * inv_h + ddtau * HXI[i, j] + cs * zeta * RL[i, j]
+                tx2[j] = (tx2[j] - HXI[i, j]) * inv_h
+            for k in range(NUC):
+                tz1[k] = (tz1[k] - RU[i, k]) * inv_h
+        for k in range(nout):
+            out[i * nout + k] = tz1[k] + cu * zeta * RU[i, k]
+        for j in range(NX):
+            dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j] + cs * zeta * RL[i, j]
