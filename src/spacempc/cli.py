@@ -141,6 +141,30 @@ def _cmd_reproduce(args) -> int:
     return EXIT_OK
 
 
+def _configure_compare(p):
+    p.add_argument("scenario", metavar="SCENARIO|all",
+                   help="base scenario (built-in name or file); 'all' = both paper scenarios")
+    _add_set(p)
+    _add_out(p, "comparison.md, comparison.csv, summary.json and figures")
+    p.add_argument("--variants", default=None, metavar="A,B,...",
+                   help="comma-separated variants (default: all; 'paper' is always included)")
+    p.add_argument("--duration", dest="duration_s", type=float, default=None, metavar="SECONDS",
+                   help="simulated time instead of the scenario's (s)")
+
+
+@command("compare", "run the paper's deadband and each anti-chatter/fuel remedy; table and figures",
+         _configure_compare)
+def _cmd_compare(args) -> int:
+    from spacempc.compare import compare_to_dir
+
+    table = compare_to_dir(args.scenario, args.out, variants=args.variants,
+                           overrides=args.overrides, duration_s=args.duration_s,
+                           figures=args.figures)
+    sys.stdout.write(table.to_markdown())
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
 @command("list", "list the built-in scenarios and model kinds")
 def _cmd_list(args) -> int:
     print("scenarios:")

@@ -33,6 +33,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 __all__ = ["FIGURES", "make_figures", "save_figures", "plot_positions", "plot_velocities",
+           "plot_actuator_comparison", "plot_firings_impulse",
            "plot_u_mpc", "plot_actuator", "plot_residual"]
 
 FIGURES = ("positions", "velocities", "u_mpc", "actuator", "residual")
@@ -225,3 +226,74 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
         fig.savefig(p, dpi=dpi)
         paths.append(p)
     return paths
+
+
+# ----------------------------------------------------------------------------------------------
+# Comparison figures (spacempc compare, issue 5)
+# ----------------------------------------------------------------------------------------------
+
+
+def plot_actuator_comparison(result_a, result_b, labels=("paper deadband", "remedy")) -> Figure:
+    """Actuator response of two runs side by side: one column per run, one row per thruster.
+
+    Parameters
+    ----------
+    result_a, result_b : spacempc.result.Result
+        E.g. the paper's deadband and the best remedy, with the same thrusters.
+    labels : (str, str)
+        Column titles.
+    """
+    nu = max(result_a.nu, result_b.nu)
+    fig = Figure(figsize=(11.0, 1.4 + 1.9 * nu), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nu, 2, sharex=True, sharey="row", squeeze=False)
+    for col, (res, label) in enumerate(zip((result_a, result_b), labels)):
+        tp = res.t_profile
+        tt = np.append(tp, res.t_final) if tp.size else tp
+        m = None
+        try:
+            m = res.metrics()
+        except (ValueError, TypeError):  # pragma: no cover - metrics need a known layout
+            pass
+        extra = f" ({m['firings']} firings, {m['impulse_Ns']:.0f} N s)" if m else ""
+        for i in range(nu):
+            ax = axes[i, col]
+            if i < res.nu:
+                y = res.u_profile[:, i]
+                y = np.append(y, y[-1]) if y.size else y
+                ax.step(tt, y, where="post", color=f"C{i}", lw=0.7)
+                ax.fill_between(tt, y, step="post", color=f"C{i}", alpha=0.25)
+                ax.set_ylabel(f"{res.input_names[i]} ({_unit(res.input_units[i], 'N')})")
+            ax.grid(True, alpha=0.3)
+            if i == 0:
+                ax.set_title(label + extra, fontsize="small")
+        axes[-1, col].set_xlabel("time t (s)")
+    fig.suptitle(_title(result_a, "applied thrust: paper vs remedy"))
+    return fig
+
+
+def plot_firings_impulse(rows, title: str = "firings and impulse") -> Figure:
+    """Bar chart of the number of firings and the impulse (N s) of each variant.
+
+    Parameters
+    ----------
+    rows : sequence of dict
+        Rows of :class:`spacempc.compare.ComparisonTable` (keys ``variant``, ``firings``,
+        ``impulse_Ns``) for one scenario.
+    title : str
+    """
+    fig, axes = _new_figure(2, figsize=(8.0, 5.5))
+    names = [r["variant"] for r in rows]
+    x = np.arange(len(names))
+    for ax, key, label, color in ((axes[0], "firings", "firings (-)", "C0"),
+                                  (axes[1], "impulse_Ns", "impulse (N s)", "C1")):
+        vals = [float(r.get(key) or 0.0) for r in rows]
+        bars = ax.bar(x, vals, color=color, alpha=0.8)
+        ax.bar_label(bars, fmt="%.0f", fontsize="x-small")
+        ax.set_ylabel(label)
+        ax.grid(True, axis="y", alpha=0.3)
+        if rows and vals[0] > 0:
+            ax.axhline(vals[0], color="grey", ls="--", lw=0.8)
+    axes[-1].set_xticks(x, names, rotation=25, ha="right")
+    axes[0].set_title(title)
+    return fig
