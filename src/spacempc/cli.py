@@ -190,6 +190,56 @@ def _cmd_show(args) -> int:
     return EXIT_OK
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def _configure_campaign(p):
+    p.add_argument("spec", metavar="CAMPAIGN|SPEC.toml",
+                   help="built-in campaign (direct, cooperative) or a campaign spec file")
+    p.add_argument("--runs", type=_positive_int, default=None, metavar="N",
+                   help="number of runs (run ids 0..N-1; default: the spec's campaign.runs)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="campaign folder; an interrupted campaign resumes there, skipping done runs")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="K",
+                   help="local worker processes (default: all cores; 1 = in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask distributed scheduler instead, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--retry-failed", action="store_true", help="run again the runs recorded as errors")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.add_argument("--no-figures", dest="figures", action="store_false", help="skip the histograms")
+
+
+@command("campaign", "Monte Carlo campaign: dispersed parameters and faults, runs in parallel",
+         _configure_campaign)
+def _cmd_campaign(args) -> int:
+    from spacempc import campaign
+
+    s = campaign.run_campaign(args.spec, args.out, runs=args.runs, workers=args.workers,
+                              scheduler=args.scheduler, progress=args.progress, figures=args.figures,
+                              retry_failed=args.retry_failed)
+    rate = s["success_rate"]
+    print(f"{s['name']}: {s['n_success']}/{s['runs']} runs succeeded"
+          f" ({100 * rate:.1f} %)" if rate is not None else f"{s['name']}: no runs")
+    if s["n_errors"]:
+        print(f"  {s['n_errors']} runs raised an error (see summary.json)")
+    for m in ("final_error_m", "settling_time_s", "impulse_Ns", "firings"):
+        q = s["percentiles"].get(m)
+        if q:
+            print(f"  {m:<16} p50 {_fmt(q['p50'])}  p95 {_fmt(q['p95'])}  max {_fmt(q['max'])}")
+    if s["worst"]:
+        w = s["worst"][0]
+        print(f"  worst: run {w['run_id']} (seed {w['seed']}): {w['reasons'] or 'success'}")
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
 # ----------------------------------------------------------------------------------------------
 # Entry point
 # ----------------------------------------------------------------------------------------------
