@@ -229,7 +229,11 @@ class CGMRES:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
 
         This is exact NMPC for the discretised problem (up to ``tol``), used to initialise with a
-        fixed horizon and to check the continuation. Returns the final ``||F||``.
+        fixed horizon and to check the continuation. Each Newton step is damped by backtracking
+        on ``||F||``. The dummy-input form has spurious stationary points where a box's
+        multiplier is negative (a maximum in the dummy input); when the iteration lands on one,
+        the dummy and its multiplier are reflected at those stages and Newton continues (at most
+        ``N`` such repairs). Returns the final ``||F||``.
         """
         x = self._check_x(x)
         if not self.initialised:
@@ -238,11 +242,34 @@ class CGMRES:
         k = min(n, max(self._kmax, 50))
         V, Hm, small = np.zeros((k + 1, n)), np.zeros((k + 1, k)), np.zeros((4, k + 1))
         core = self._core
-        r = np.inf
-        for _ in range(maxiter):
-            r, _ = core.newton_step(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
-            if r <= tol or not np.isfinite(r):
+        t = float(t)
+        ocp = self.problem.ocp
+        iv = ocp.nu + np.arange(ocp.nv)  # dummy inputs of the boxes
+        imu = ocp.nu + ocp.nv + np.arange(ocp.nv)  # their multipliers
+        r = self.residual(t, x)
+        for _repair in range(self._N + 1):
+            for _ in range(maxiter):
+                if r <= tol or not np.isfinite(r):
+                    break
+                U0 = self.U.copy()
+                core.newton_step(t, x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
+                step = self.U - U0
+                a = 1.0
+                while True:
+                    rn = self.residual(t, x)
+                    if (np.isfinite(rn) and rn < (1.0 - 1e-4 * a) * r) or a < 1e-3:
+                        break
+                    a *= 0.5
+                    self.U[:] = U0 + a * step
+                r = rn
+            Z = self.stages
+            wrong = Z[:, imu] < 0.0
+            if not wrong.any() or not np.isfinite(r):
                 break
+            rows, cols = np.nonzero(wrong)
+            Z[rows, iv[cols]] *= -1.0
+            Z[rows, imu[cols]] *= -1.0
+            r = self.residual(t, x)
         if self._multiple:
             self._sync(t, x)
         return float(self.residual(t, x))
