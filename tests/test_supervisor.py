@@ -1,0 +1,227 @@
+"""Supervisor: poisoned states, broken controllers, fallback policies, recovery, recorded status."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from spacempc import faults as fl
+from spacempc import scenario as sc
+from spacempc.simulate import simulate
+from spacempc.solver.supervisor import Supervisor
+
+
+class Poison(fl.Fault):
+    """Replace the measurement by ``value`` (NaN, huge) at the given sample times."""
+
+    def __init__(self, times, value, index=0):
+        self.times, self.value, self.index = set(np.round(times, 6)), value, index
+
+    def measure(self, t, x):
+        if round(t, 6) in self.times:
+            x = x.copy()
+            x[self.index] = self.value
+        return x
+
+
+def _direct(duration=3.0, policy="off"):
+    s = sc.load("direct", [f"simulation.duration_s={duration}", f"supervisor.policy={policy}"])
+    return sc.build(s)
+
+
+def _run_poisoned(value, times, policy="off"):
+    b = _direct(policy=policy)
+    plant = fl.FaultyPlant(b.plant.problem, [Poison(times, value)])
+    return simulate(b.controller, plant, b.actuator, b.x0, b.duration_s, x_target=b.x_target), b
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, 1e12, 1e300], ids=["nan", "inf", "huge", "1e300"])
+def test_poisoned_state_fails_safely_and_recovers(value):
+    times = [1.0, 1.01, 1.02]
+    r, b = _run_poisoned(value, times)
+    assert r.meta["completed"] is True and r.n == 300
+    for arr in (r.x, r.u_mpc, r.u, r.u_profile, r.x_final):
+        assert np.all(np.isfinite(arr))
+    k = [int(round(t / 0.01)) for t in times]
+    assert set(r.status[k]) <= {"failed", "degraded"}
+    assert "failed" in set(r.status[k])
+    assert np.all(r.status[:100] == "ok")
+    assert np.all(r.status[110:] == "ok")  # recovered
+    np.testing.assert_array_equal(r.u_mpc[[i for i in k if r.status[i] == "failed"]], 0.0)  # policy off
+    m = r.metrics(b.task)
+    assert m["clean"] is False and m["n_failed"] >= 1 and m["n_ok"] + m["n_degraded"] + m["n_failed"] == r.n
+    assert r.meta["solver_events_total"] >= 1
+
+
+def test_poisoned_run_saves_status_and_no_nan(tmp_path):
+    r, b = _run_poisoned(np.nan, [0.5])
+    out = r.save(tmp_path / "run", task=b.task)
+    text = (out / "trajectory.csv").read_text()
+    assert "nan" not in text.lower()
+    import pandas as pd
+
+    df = pd.read_csv(out / "trajectory.csv")
+    assert df["status"].iloc[50] == "failed" and df["status"].iloc[0] == "ok"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["clean"] is False and m["n_failed"] == 1
+    back = type(r).load(out)
+    np.testing.assert_array_equal(back.status, r.status)
+
+
+def test_clean_run_is_reported_clean():
+    b = _direct(duration=1.0)
+    r = b.simulate()
+    m = r.metrics(b.task)
+    assert m["clean"] is True and m["n_ok"] == r.n and set(r.status) == {"ok"}
+
+
+def test_hold_policy_holds_the_last_good_input():
+    r, _ = _run_poisoned(np.nan, [1.0, 1.01, 1.02], policy="hold")
+    np.testing.assert_array_equal(r.u_mpc[100], r.u_mpc[99])
+    np.testing.assert_array_equal(r.u_mpc[102], r.u_mpc[99])
+
+
+# ----------------------------------------------------------------------------------------------
+# Fake controllers: every failure mode, policies, re-initialisation
+# ----------------------------------------------------------------------------------------------
+
+
+class Fake:
+    """A controller whose update output is scripted per call."""
+
+    nx, nu, dt = 2, 2, 0.01
+
+    def __init__(self, script, init_fails=0):
+        self.script = list(script)
+        self.calls = 0
+        self.inits = 0
+        self.init_fails = init_fails
+        self.stats = SimpleNamespace(residual=0.1, iterations=3, status="ok")
+        self.U = np.zeros(4)
+        self.state_names = ["a", "b"]
+
+    def init(self, t, x):
+        self.inits += 1
+        if self.inits > 1 and self.init_fails > 0:
+            self.init_fails -= 1
+            raise RuntimeError("Newton did not converge")
+        self.U[:] = 0.0
+
+    def update(self, t, x):
+        what = self.script[self.calls] if self.calls < len(self.script) else "ok"
+        self.calls += 1
+        self.stats.residual, self.stats.status = 0.1, "ok"
+        if what == "raise":
+            raise FloatingPointError("overflow")
+        if what == "nan-u":
+            return np.array([np.nan, 0.0])
+        if what == "nan-U":
+            self.U[:] = np.nan
+        if what == "big-U":
+            self.U[:] = 1e12
+        if what == "residual":
+            self.stats.residual = 1e9
+        if what == "nan-residual":
+            self.stats.residual = float("nan")
+        if what == "status":
+            self.stats.status = "failed"
+        return np.array([float(self.calls), -1.0])
+
+
+@pytest.mark.parametrize("what", ["raise", "nan-u", "nan-U", "big-U", "residual", "nan-residual", "status"])
+def test_each_failure_is_detected_and_recovered(what):
+    ctrl = Fake(["ok", what, what])  # fails on call 2, and again right after re-initialising
+    sup = Supervisor(ctrl, policy="off")
+    sup.init(0.0, np.zeros(2))
+    u1 = sup.update(0.0, np.zeros(2))
+    assert sup.stats.status == "ok" and u1[0] == 1.0
+    u2 = sup.update(0.01, np.zeros(2))
+    assert sup.stats.status == "failed" and sup.stats.fallback and np.all(u2 == 0.0)
+    assert sup.stats.reason
+    u3 = sup.update(0.02, np.zeros(2))  # re-initialised, next update healthy
+    assert sup.stats.status == "degraded" and np.all(np.isfinite(u3)) and u3[0] == 4.0
+    u4 = sup.update(0.03, np.zeros(2))
+    assert sup.stats.status == "ok"
+    assert ctrl.inits >= 2
+    assert sup.stats.counts["failed"] == 1 and sup.stats.counts["degraded"] == 1
+
+
+def test_failure_recovered_within_the_same_update():
+    ctrl = Fake(["ok", "nan-u"])  # fails once; the re-initialised retry is healthy
+    sup = Supervisor(ctrl)
+    sup.init(0.0, np.zeros(2))
+    sup.update(0.0, np.zeros(2))
+    u = sup.update(0.01, np.zeros(2))
+    assert sup.stats.status == "degraded" and sup.stats.reinitialised and u[0] == 3.0
+
+
+def test_hold_policy_times_out_to_off():
+    ctrl = Fake(["ok"] + ["raise"] * 20)
+    sup = Supervisor(ctrl, policy="hold", hold_max_samples=2, reinit=False)
+    sup.init(0.0, np.zeros(2))
+    good = sup.update(0.0, np.zeros(2))
+    held = [sup.update(0.01 * k, np.zeros(2)) for k in range(1, 5)]
+    np.testing.assert_array_equal(held[0], good)
+    np.testing.assert_array_equal(held[1], good)
+    np.testing.assert_array_equal(held[2], 0.0)
+    assert sup.stats.status == "failed"
+
+
+def test_reinit_that_fails_keeps_failing_safely_then_recovers():
+    ctrl = Fake(["ok", "raise"], init_fails=3)
+    sup = Supervisor(ctrl)
+    sup.init(0.0, np.zeros(2))
+    sup.update(0.0, np.zeros(2))
+    statuses = []
+    for k in range(1, 6):
+        u = sup.update(0.01 * k, np.zeros(2))
+        assert np.all(np.isfinite(u))
+        statuses.append(sup.stats.status)
+    assert statuses[:3] == ["failed"] * 3 and statuses[3] == "degraded" and statuses[4] == "ok"
+    assert sup.stats.counts["reinit_failed"] == 3
+    assert "re-initialisation failed" in sup.events[0][2]
+
+
+def test_supervisor_passes_the_controller_interface_through():
+    ctrl = Fake([])
+    sup = Supervisor(ctrl)
+    assert (sup.nx, sup.nu, sup.dt, sup.state_names) == (2, 2, 0.01, ["a", "b"])
+    with pytest.raises(ValueError, match="shape"):
+        sup.update(0.0, np.zeros(3))
+
+
+def test_residual_warn_marks_degraded_but_applies():
+    ctrl = Fake([])
+    ctrl.stats.residual = 5.0
+
+    def upd(t, x):
+        ctrl.stats.residual = 5.0
+        return np.array([1.0, -1.0])
+
+    ctrl.update = upd
+    sup = Supervisor(ctrl, residual_warn=1.0, residual_limit=10.0)
+    sup.init(0.0, np.zeros(2))
+    u = sup.update(0.0, np.zeros(2))
+    assert sup.stats.status == "degraded" and u[0] == 1.0
+
+
+def test_scenario_wraps_or_not():
+    assert isinstance(sc.build(sc.load("direct")).controller, Supervisor)
+    from spacempc.solver import CGMRES
+
+    b = sc.build(sc.load("direct", ["supervisor.enabled=false"]))
+    assert isinstance(b.controller, CGMRES)
+    sup = sc.build(sc.load("direct", ["supervisor.policy=hold", "supervisor.residual_limit=50"])).controller
+    assert sup.policy == "hold" and sup.residual_limit == 50.0
+
+
+def test_cgmres_exploding_residual_in_closed_loop_is_caught():
+    # a residual limit far below the real one: every update "fails", the loop still completes safely
+    b = sc.build(sc.load("direct", ["simulation.duration_s=0.5", "supervisor.residual_limit=1e-12"]))
+    r = b.simulate()
+    assert r.meta["completed"] and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u_mpc))
+    assert np.mean(r.status == "ok") < 0.5  # (the zero-horizon start can be exact: ||F|| = 0)
+    assert r.metrics(b.task)["clean"] is False
