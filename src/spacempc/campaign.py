@@ -706,7 +706,7 @@ def _execute_dask(payloads, on_row, scheduler):
             fut = client.submit(_run_task, p, pure=False, key=f"spacempc-run-{p[2]}-{stamp}")
             futures.append(fut)
             by_key[fut.key] = p
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             try:
                 row = fut.result()
             except Exception as e:  # the worker died or the task was lost

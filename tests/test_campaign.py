@@ -1,0 +1,262 @@
+"""Monte Carlo campaigns: reproducible draws, resume after interruption, crashes, Dask = local."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from spacempc import campaign as cp
+from spacempc import cli
+from spacempc.scenario import OutputError
+
+TINY = """
+[campaign]
+name = "tiny"
+scenario = "direct"
+seed = 11
+runs = 6
+set = ["simulation.duration_s=0.2", "faults.noise_std=[0.01, 0.0]"]
+
+[criteria]
+final_error_m_max = 30.0
+require_clean = false
+
+[[dispersion]]
+key = "faults.mass_scale[0]"
+dist = "uniform"
+low = 0.9
+high = 1.1
+
+[[dispersion]]
+key = "faults.thrust_scale"
+dist = "choice"
+values = [[0.9, 1.0], [1.0, 0.9]]
+
+[[dispersion]]
+key = "actuator.deadband_N"
+dist = "normal"
+mean = 5.0
+std = 1.0
+low = 0.0
+high = 10.0
+"""
+
+
+@pytest.fixture
+def tiny():
+    return cp.loads_spec(TINY, source="tiny.toml")
+
+
+def _rows(path):
+    df = pd.read_parquet(path / "runs.parquet")
+    return df.drop(columns=["wall_s"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Spec and draws
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["direct", "cooperative"])
+def test_shipped_campaigns_load_and_build(name):
+    assert name in cp.list_builtin()
+    spec = cp.load_spec(name)
+    assert spec.runs == 200 and spec.dispersions
+    from spacempc import scenario as sc
+
+    b = sc.build(sc.from_dict(spec.base, spec.run_overrides(0)))
+    assert b.scenario.faults.active
+
+
+def test_draws_are_reproducible_and_order_independent(tiny):
+    again = cp.loads_spec(TINY)
+    forward = [tiny.run_overrides(i) for i in range(6)]
+    backward = [again.run_overrides(i) for i in reversed(range(6))][::-1]
+    assert forward == backward
+    assert len({json.dumps(o) for o in forward}) == 6  # runs differ
+    other = cp.loads_spec(TINY.replace("seed = 11", "seed = 12"))
+    assert other.run_overrides(0) != tiny.run_overrides(0)
+    d = tiny.draws(3)
+    assert 0.9 <= d["faults.mass_scale"][0] <= 1.1
+    assert d["faults.thrust_scale"] in ([0.9, 1.0], [1.0, 0.9])
+    assert 0.0 <= d["actuator.deadband_N"] <= 10.0
+    assert tiny.run_seed(3) != tiny.run_seed(4)
+
+
+def test_vector_key_gets_independent_draws():
+    spec = cp.load_spec("cooperative")
+    ms = spec.draws(0)["faults.mass_scale"]
+    assert len(ms) == 3 and len(set(ms)) == 3 and all(0.9 <= m <= 1.1 for m in ms)
+
+
+# ----------------------------------------------------------------------------------------------
+# Running
+# ----------------------------------------------------------------------------------------------
+
+
+def test_tiny_campaign_writes_rows_summary_and_figures(tiny, tmp_path):
+    out = tmp_path / "c"
+    s = cp.run_campaign(tiny, out, workers=1, progress=False)
+    df = pd.read_parquet(out / "runs.parquet")
+    assert list(df["run_id"]) == list(range(6)) and (df["status"] == "done").all()
+    assert {"final_error_m", "impulse_Ns", "firings", "settling_time_s", "success", "seed", "overrides",
+            "set:faults.mass_scale[0]", "set:actuator.deadband_N"} <= set(df.columns)
+    assert s["runs"] == 6 and s["n_success"] == 6 and s["success_rate"] == 1.0
+    assert s["criteria"]["final_error_m_max"] == 30.0
+    assert {"p5", "p50", "p95", "max"} <= set(s["percentiles"]["final_error_m"])
+    w = s["worst"][0]
+    assert w["seed"] == tiny.run_seed(w["run_id"]) and w["reproduce"].startswith("spacempc run direct")
+    assert json.loads((out / "summary.json").read_text())["runs"] == 6
+    for m in ("final_error_m", "impulse_Ns", "firings"):
+        assert (out / f"hist_{m}.png").stat().st_size > 0
+    assert not list(out.glob(".*tmp"))  # no temporary leftovers
+
+
+def test_a_rows_overrides_reproduce_the_run(tiny, tmp_path):
+    from spacempc import scenario as sc
+
+    cp.run_campaign(tiny, tmp_path / "c", runs=2, workers=1, progress=False, figures=False)
+    row = pd.read_parquet(tmp_path / "c" / "runs.parquet").iloc[1]
+    b = sc.build(sc.load("direct", list(tiny.overrides) + json.loads(row["overrides"])))
+    m = b.simulate().metrics(b.task)
+    assert m["final_error_m"] == row["final_error_m"] and m["firings"] == row["firings"]
+
+
+def test_interrupted_campaign_resumes_each_run_once(tiny, tmp_path, monkeypatch):
+    executed = []
+    real = cp.run_one
+
+    def counting(base, overrides, run_id, seed, source=None):
+        executed.append(run_id)
+        return real(base, overrides, run_id, seed, source)
+
+    monkeypatch.setattr(cp, "run_one", counting)
+    out = tmp_path / "c"
+    seen = []
+
+    def hook(row):
+        seen.append(row["run_id"])
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        cp.run_campaign(tiny, out, workers=1, progress=False, on_row=hook)
+    assert len(list((out / "runs").glob("run-*.json"))) == 3
+    assert not (out / "runs.parquet").exists()
+    s = cp.run_campaign(tiny, out, workers=1, progress=False, figures=False)
+    assert sorted(executed) == list(range(6))  # every run executed exactly once overall
+    df = pd.read_parquet(out / "runs.parquet")
+    assert len(df) == 6 and sorted(df["run_id"]) == list(range(6))
+    assert s["executed_now"] == 3
+    # a third call has nothing left to do, and gives the same rows
+    s3 = cp.run_campaign(tiny, out, workers=1, progress=False, figures=False)
+    assert s3["executed_now"] == 0 and sorted(executed) == list(range(6))
+    # and more runs only adds the new ids
+    cp.run_campaign(tiny, out, runs=8, workers=1, progress=False, figures=False)
+    assert sorted(executed) == list(range(8))
+    assert len(pd.read_parquet(out / "runs.parquet")) == 8
+
+
+def test_crashing_run_is_recorded_and_the_campaign_goes_on(tiny, tmp_path, monkeypatch):
+    from spacempc import scenario as sc
+
+    real = sc.build
+    bad_seed = tiny.run_seed(2)
+
+    def flaky(s):
+        if s.faults.noise_seed == bad_seed:
+            raise ZeroDivisionError("boom")
+        return real(s)
+
+    monkeypatch.setattr(sc, "build", flaky)
+    s = cp.run_campaign(tiny, tmp_path / "c", workers=1, progress=False, figures=False)
+    df = pd.read_parquet(tmp_path / "c" / "runs.parquet")
+    assert len(df) == 6
+    bad = df[df["run_id"] == 2].iloc[0]
+    assert bad["status"] == "error" and "ZeroDivisionError: boom" in bad["error"] and not bad["success"]
+    assert s["n_errors"] == 1 and s["n_success"] == 5
+    assert s["worst"][0]["run_id"] == 2 and s["errors"][0]["run_id"] == 2
+    # --retry-failed runs it again (now fixed)
+    monkeypatch.setattr(sc, "build", real)
+    s2 = cp.run_campaign(tiny, tmp_path / "c", workers=1, progress=False, figures=False, retry_failed=True)
+    assert s2["executed_now"] == 1 and s2["n_errors"] == 0
+
+
+def test_process_pool_gives_the_same_rows(tiny, tmp_path):
+    cp.run_campaign(tiny, tmp_path / "serial", runs=4, workers=1, progress=False, figures=False)
+    cp.run_campaign(tiny, tmp_path / "pool", runs=4, workers=2, progress=False, figures=False)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "serial"), _rows(tmp_path / "pool"))
+
+
+def test_dask_local_cluster_gives_the_same_rows(tiny, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    cp.run_campaign(tiny, tmp_path / "local", runs=4, workers=1, progress=False, figures=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1",
+                                  protocol="tcp", dashboard_address=None) as cluster:
+        cp.run_campaign(tiny, tmp_path / "dask", runs=4, scheduler=cluster.scheduler_address, progress=False,
+                        figures=False)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "local"), _rows(tmp_path / "dask"))
+
+
+# ----------------------------------------------------------------------------------------------
+# Output folder safety
+# ----------------------------------------------------------------------------------------------
+
+
+def test_resume_refuses_a_different_campaign(tiny, tmp_path):
+    cp.run_campaign(tiny, tmp_path / "c", runs=1, workers=1, progress=False, figures=False)
+    other = cp.loads_spec(TINY.replace("seed = 11", "seed = 99"))
+    with pytest.raises(OutputError, match="different campaign"):
+        cp.run_campaign(other, tmp_path / "c", runs=1, workers=1, progress=False)
+
+
+def test_refuses_a_foreign_folder(tiny, tmp_path):
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "precious.txt").write_text("keep")
+    with pytest.raises(OutputError, match="not a spacempc campaign"):
+        cp.run_campaign(tiny, tmp_path / "f", runs=1, workers=1, progress=False)
+    assert (tmp_path / "f" / "precious.txt").read_text() == "keep"
+
+
+# ----------------------------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------------------------
+
+
+def test_cli_campaign(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["campaign", str(spec), "--runs", "2", "--out", str(tmp_path / "c"), "--workers", "1",
+                   "--no-progress", "--no-figures"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "2/2 runs succeeded" in out
+    assert len(pd.read_parquet(tmp_path / "c" / "runs.parquet")) == 2
+
+
+def test_cli_campaign_progress_bar_goes_to_stderr(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"), "--workers", "1",
+                   "--no-figures"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and "tiny:" in err and "1/1" in err and "|" not in out
+
+
+def test_cli_bad_scheduler_is_one_line(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"),
+                   "--scheduler", "tcp://127.0.0.1:1", "--no-progress"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "--scheduler" in err and "Traceback" not in err
+
+
+def test_numbers_are_finite_in_the_summary(tiny, tmp_path):
+    cp.run_campaign(tiny, tmp_path / "c", runs=2, workers=1, progress=False, figures=False)
+    text = (tmp_path / "c" / "summary.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert np.isfinite(json.loads(text)["percentiles"]["impulse_Ns"]["p50"])
