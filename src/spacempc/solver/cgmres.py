@@ -229,23 +229,87 @@ class CGMRES:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
 
         This is exact NMPC for the discretised problem (up to ``tol``), used to initialise with a
-        fixed horizon and to check the continuation. Each Newton step is damped by backtracking
-        on ``||F||``. The dummy-input form has spurious stationary points where a box's
-        multiplier is negative (a maximum in the dummy input); when the iteration lands on one,
-        the dummy and its multiplier are reflected at those stages and Newton continues (at most
-        ``N`` such repairs). Returns the final ``||F||``.
+        fixed horizon and to check the continuation. The dummy-input form has spurious
+        stationary points where a stage sits at a maximum in a dummy input (``H_vv < 0``; with
+        the paper's cost, a negative box multiplier). Plain Newton is tried first; if it does
+        not reach ``tol`` at a proper point, a safeguarded Newton restarts from the same ``U``:
+        its steps keep the dummy inputs' signs (fraction to the boundary, 0.95) and are damped
+        by backtracking on ``||F||``. In both, stages that land on a maximum have their dummy
+        and multiplier reflected and Newton continues (at most ``N`` repairs). The better
+        result is kept (a proper point first, then the smaller ``||F||``).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : array_like, shape (nx,)
+            State.
+        tol : float
+            Target ``||F||``.
+        maxiter : int
+            Newton iterations per attempt.
+
+        Returns
+        -------
+        float
+            The final ``||F||``.
         """
         x = self._check_x(x)
         if not self.initialised:
             raise RuntimeError("solve: call init(t, x) first")
+        t = float(t)
+        U_start = self.U.copy()
+        best = None
+        for safeguarded in (False, True):
+            self.U[:] = U_start
+            r = self._newton(t, x, tol, maxiter, safeguarded)
+            good = bool(np.isfinite(r) and not self._dummy_maxima().any())
+            key = (not good, r if np.isfinite(r) else np.inf)
+            if best is None or key < best[0]:
+                best = (key, self.U.copy())
+            if good and r <= tol:
+                break
+        self.U[:] = best[1]
+        if self._multiple:
+            self._sync(t, x)
+        return float(self.residual(t, x))
+
+    @property
+    def _iv(self) -> np.ndarray:
+        return self.nu + np.arange(self.problem.ocp.nv)
+
+    @property
+    def _imu(self) -> np.ndarray:
+        ocp = self.problem.ocp
+        return ocp.nu + ocp.nv + np.arange(ocp.nv)
+
+    def _dummy_maxima(self) -> np.ndarray:
+        """``(N, nv)`` mask of stages sitting at a *maximum* in a dummy input: ``H_vv < 0``
+        (with the paper's cost, ``H_vv = 2 mu``: a negative box multiplier). These are the
+        spurious stationary points of the dummy-input form."""
+        ocp = self.problem.ocp
+        if ocp.nv == 0:
+            return np.zeros((self._N, 0), dtype=bool)
+        t, x = self._t_last, self._x_last
+        self.residual(t, x)  # fills the predicted states for the current U
+        T = self.horizon(t)
+        dtau = T / self._N
+        J = np.zeros((self.nuc, self.nuc))
+        hvv = np.zeros((self._N, ocp.nv))
+        iv = self._iv
+        for i, z in enumerate(self.stages):
+            self.problem.huu(t + i * dtau, self._X[i], z, self._LMD[i + 1], self.p, J)
+            hvv[i] = J[iv, iv]
+        scale = max(1.0, float(np.abs(hvv).max()))
+        return hvv < -1e-9 * scale
+
+    def _newton(self, t: float, x: np.ndarray, tol: float, maxiter: int, safeguarded: bool) -> float:
         n = self._N * self.nuc
-        k = min(n, max(self._kmax, 50))
+        k = min(n, max(self._kmax, 100))
         V, Hm, small = np.zeros((k + 1, n)), np.zeros((k + 1, k)), np.zeros((4, k + 1))
         core = self._core
-        t = float(t)
-        ocp = self.problem.ocp
-        iv = ocp.nu + np.arange(ocp.nv)  # dummy inputs of the boxes
-        imu = ocp.nu + ocp.nv + np.arange(ocp.nv)  # their multipliers
+        iv, imu = self._iv, self._imu
+        self._t_last, self._x_last = t, x
         r = self.residual(t, x)
         for _repair in range(self._N + 1):
             for _ in range(maxiter):
@@ -253,26 +317,33 @@ class CGMRES:
                     break
                 U0 = self.U.copy()
                 core.newton_step(t, x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
-                step = self.U - U0
-                a = 1.0
-                while True:
-                    rn = self.residual(t, x)
-                    if (np.isfinite(rn) and rn < (1.0 - 1e-4 * a) * r) or a < 1e-3:
-                        break
-                    a *= 0.5
+                if safeguarded:
+                    step = self.U - U0
+                    Z0, dZ = U0.reshape(self._N, self.nuc), step.reshape(self._N, self.nuc)
+                    a = 1.0
+                    z0, dz = Z0[:, iv], dZ[:, iv]
+                    cross = z0 * dz < 0.0
+                    if cross.any():
+                        a = min(a, 0.95 * float(np.min(-z0[cross] / dz[cross])))
                     self.U[:] = U0 + a * step
+                    while True:
+                        rn = self.residual(t, x)
+                        if (np.isfinite(rn) and rn < (1.0 - 1e-4 * a) * r) or a < 1e-3:
+                            break
+                        a *= 0.5
+                        self.U[:] = U0 + a * step
+                else:
+                    rn = self.residual(t, x)
                 r = rn
             Z = self.stages
-            wrong = Z[:, imu] < 0.0
+            wrong = self._dummy_maxima()
             if not wrong.any() or not np.isfinite(r):
                 break
             rows, cols = np.nonzero(wrong)
             Z[rows, iv[cols]] *= -1.0
             Z[rows, imu[cols]] *= -1.0
             r = self.residual(t, x)
-        if self._multiple:
-            self._sync(t, x)
-        return float(self.residual(t, x))
+        return r
 
     def update(self, t: float, x) -> np.ndarray:
         """Advance the solution with the measurement ``x(t)`` and return the input to apply.
