@@ -155,3 +155,13 @@ def test_hash_changes_with_expressions_not_parameter_values():
     a, b = rigid_body(mass_kg=90.0), rigid_body(mass_kg=120.0)
     assert a.hash() == b.hash()
     assert rigid_body(u_max=(40.0, 0.0)).hash() != a.hash()
+
+
+def test_same_structure_different_parameters_keep_their_own_defaults():
+    """Two problems that differ only in parameter values share kernels but not values."""
+    a = smp.compile_ocp(rigid_body(mass_kg=90.0, g1=1.0))
+    b = smp.compile_ocp(rigid_body(mass_kg=150.0, g1=3.0))
+    assert a.module is b.module
+    names = a.ocp.param_names
+    assert a.p_default[names.index("m")] == 90.0 and b.p_default[names.index("m")] == 150.0
+    assert b.p_default[names.index("g1")] == 3.0

@@ -367,9 +367,12 @@ def compile_ocp(ocp: OCP, *, verbose: bool = False) -> CompiledProblem:
         raise TypeError(f"compile_ocp: expected an OCP, got {type(ocp).__name__}")
     ocp.validate()
     name = _package_name(ocp)
-    if name in _MEMO:
-        return _MEMO[name]
     t0 = time.perf_counter()
+    if name in _MEMO:
+        # Same structure: share the compiled kernels, but take this OCP's own parameter values
+        # (the hash leaves them out, so each problem carries its defaults).
+        base = _MEMO[name]
+        return CompiledProblem(ocp, base.module, base.path, ocp.param_defaults, cached=True, load_s=time.perf_counter() - t0)
     path = cache_dir() / name
     cached = (path / "problem.py").exists()
     derive_s = 0.0
