@@ -112,7 +112,10 @@ class ScenarioError(ValueError):
     def _text(self) -> str:
         parts = [p for p in (self.source, self.key) if p]
         parts.append(self.message)
-        return ": ".join(parts)
+        text = ": ".join(parts)
+        if not text.isprintable():  # a key or value from a file may hold newlines, escapes, ...
+            text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+        return text
 
     def with_source(self, source: str | None) -> "ScenarioError":
         """The same error, attributed to ``source`` unless it already has one."""
@@ -303,7 +306,8 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("u_max_N", "vec", (50.0, 0.0), unit="N", length="nu", doc="upper input bounds"),
     ),
     "solver": (
-        _Field("kind", "str", "cgmres", choices=("cgmres",), doc="controller"),
+        _Field("kind", "str", "cgmres", choices=("cgmres", "ipopt"),
+               doc='controller: "cgmres" (C/GMRES) or "ipopt" (exact NMPC baseline, CasADi + IPOPT)'),
         _Field("N", "int", 50, lo=1, hi=100_000, doc="horizon steps"),
         _Field("kmax", "int", 5, lo=1, hi=10_000, doc="maximum GMRES iterations per update"),
         _Field("zeta", "zeta", "1/dt", unit="1/s", lo=0.0, lo_strict=True,
@@ -1279,19 +1283,23 @@ def build_horizon(scenario: Scenario):
 
 
 def build_controller(scenario: Scenario, ocp=None):
-    """The controller named by ``solver.kind`` (``cgmres``: :class:`~spacempc.solver.CGMRES`),
+    """The controller named by ``solver.kind`` (``cgmres``: :class:`~spacempc.solver.CGMRES`;
+    ``ipopt``: :class:`~spacempc.solver.ipopt.IpoptNMPC`, the exact NMPC of the same OCP),
     wrapped in a :class:`~spacempc.solver.supervisor.Supervisor` when ``supervisor.enabled``."""
     ocp = build_ocp(scenario) if ocp is None else ocp
-    if scenario.solver.kind == "cgmres":
+    if scenario.solver.kind in ("cgmres", "ipopt"):
         from spacempc.solver import CGMRES
+        from spacempc.solver.ipopt import IpoptNMPC
+
+        solver_cls = CGMRES if scenario.solver.kind == "cgmres" else IpoptNMPC
 
         # pass the OCP's own parameter values: compiled kernels are shared by problems of the
         # same structure, whose default values may differ (e.g. two fuel weights)
         params = dict(zip(ocp.param_names, [float(v) for v in ocp.param_defaults])) \
             if hasattr(ocp, "param_defaults") else None
         try:
-            ctrl = build_supervisor(scenario, CGMRES(ocp, build_horizon(scenario),
-                                                     build_settings(scenario), params=params))
+            ctrl = build_supervisor(scenario, solver_cls(ocp, build_horizon(scenario),
+                                                         build_settings(scenario), params=params))
             if scenario.cost.input_mode == "signed":
                 from spacempc.actuators import SignedToPair
 
