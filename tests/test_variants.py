@@ -1,0 +1,120 @@
+"""Solver variants: exact directional derivatives against finite differences, multiple
+shooting against single shooting, and all four variants in closed loop."""
+
+import numpy as np
+import pytest
+
+import spacempc as smp
+from spacempc.models import flexible_chain, rigid_body
+
+VARIANTS = [("single", "fd"), ("single", "exact"), ("multiple", "fd"), ("multiple", "exact")]
+
+
+def _ctrl(ocp, shooting, derivatives, horizon=smp.Horizon(3.0, 1.0), N=20, kmax=5):
+    return smp.CGMRES(ocp, horizon, smp.SolverSettings(N=N, kmax=kmax, shooting=shooting, derivatives=derivatives))
+
+
+@pytest.mark.parametrize("builder,x", [(rigid_body, [3.0, 0.4]), (flexible_chain, [2.0, 0.1, 0.3, 0.2, -1.1, 0.0])])
+def test_exact_sweep_equals_central_differences_of_F(builder, x):
+    """The exact sensitivity sweep is the derivative of F along (dU, dx0, dt)."""
+    ocp = builder()
+    c = _ctrl(ocp, "single", "exact", N=12)
+    x = np.array(x, float)
+    t = 0.7
+    c.init(t, x, solve=False)
+    rng = np.random.default_rng(3)
+    c.U[:] += 0.3 * rng.normal(size=c.U.size)  # a generic point, not a solution
+    core, lin, sh = c._core, c._linear, c.problem.core("shooting")
+    T_f, alpha = c.horizon.T_f, c.horizon.alpha
+    N, n = c.N, c.U.size
+    X, LMD = np.zeros((N + 1, ocp.nx)), np.zeros((N + 1, ocp.nx))
+
+    def F(U, x0, tt):
+        out = np.zeros(n)
+        sh.F(U, x0, tt, core.horizon_length(tt, T_f, alpha), c.p, X, LMD, np.zeros(ocp.nx), out)
+        return out
+
+    dU, dx0 = rng.normal(size=n), rng.normal(size=ocp.nx)
+    eps = 1e-5
+    fd = (F(c.U + eps * dU, x + eps * dx0, t + eps) - F(c.U - eps * dU, x - eps * dx0, t - eps)) / (2 * eps)
+    # exact: base point, then one sweep along (dU, dx0, dt = 1)
+    T = core.horizon_length(t, T_f, alpha)
+    Tdot = core.horizon_rate(t, T_f, alpha)
+    sh.F(c.U, x, t, T, c.p, c._X, c._LMD, np.zeros(ocp.nx), np.zeros(n))
+    ws, _ = lin.carve(c._W, N)
+    lin.base_values(t, T, c.U, c._X, c._LMD, c.p, ws, False)
+    out = np.zeros(n)
+    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, 0, False, 1e-6, c._D[0], c._D[1], out)
+    np.testing.assert_allclose(out, fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
+    # the finite-difference mode of the same sweep agrees to FD accuracy
+    out_fd = np.zeros(n)
+    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, 1, False, 1e-7, c._D[0], c._D[1], out_fd)
+    np.testing.assert_allclose(out_fd, out, rtol=1e-3, atol=1e-4 * np.abs(out).max())
+
+
+@pytest.mark.parametrize("derivatives", ["fd", "exact"])
+def test_multiple_shooting_step_equals_single_shooting_at_a_consistent_point(derivatives):
+    """With consistent states/costates and a full Krylov space, one multiple-shooting update
+    (condensed) gives the same rate dU as single shooting."""
+    ocp = rigid_body()
+    x = np.array([2.0, 0.3])
+    res = {}
+    for shooting in ("single", "multiple"):
+        c = _ctrl(ocp, shooting, derivatives, N=10, kmax=60)
+        c.init(0.5, x, solve=True)
+        c.update(0.5, x)
+        res[shooting] = c.dU.copy()
+    tol = 1e-8 if derivatives == "exact" else 1e-3
+    np.testing.assert_allclose(res["multiple"], res["single"], rtol=tol, atol=tol * np.abs(res["single"]).max())
+
+
+def _closed_loop(c, x, duration_s, m_kg=90.0):
+    xs, us, res = [], [], []
+    c.init(0.0, x)
+    for k in range(int(round(duration_s / c.dt))):
+        u = c.update(k * c.dt, x)
+        a = u.sum() / m_kg
+        x = np.array([x[0] + x[1] * c.dt + 0.5 * a * c.dt**2, x[1] + a * c.dt])
+        xs.append(x)
+        us.append(u)
+        res.append(c.stats.residual)
+    return np.array(xs), np.array(us), np.array(res)
+
+
+@pytest.mark.parametrize("shooting,derivatives", VARIANTS)
+def test_every_variant_controls_the_rigid_body(shooting, derivatives):
+    c = _ctrl(rigid_body(), shooting, derivatives, N=30, kmax=5)
+    xs, us, res = _closed_loop(c, np.array([0.0, 0.0]), 12.0)
+    assert np.all(np.isfinite(xs)) and np.all(np.isfinite(res))
+    # u1 in [0, 50] N, u2 in [-50, 0] N, up to the continuation's transient at saturation onset
+    assert us[:, 0].min() > -1.0 and us[:, 0].max() < 51.0
+    assert us[:, 1].min() > -51.0 and us[:, 1].max() < 1.0
+    assert xs[-1, 0] > 20.0  # well on its way to 25 m
+    assert np.median(res) < 1.0 and res[-1] < 0.1  # ||F|| is largest while u1 saturates
+
+
+def test_single_and_multiple_shooting_give_the_same_closed_loop():
+    runs = {s: _closed_loop(_ctrl(rigid_body(), s, "exact", N=30, kmax=10), np.array([0.0, 0.0]), 10.0) for s in ("single", "multiple")}
+    (xs1, us1, _), (xs2, us2, _) = runs["single"], runs["multiple"]
+    assert np.abs(xs1[:, 0] - xs2[:, 0]).max() < 0.05  # m
+    assert np.median(np.abs(us1 - us2)) < 0.05  # N
+
+
+def test_exact_and_fd_single_shooting_agree_in_closed_loop():
+    runs = {d: _closed_loop(_ctrl(rigid_body(), "single", d, N=30), np.array([0.0, 0.0]), 8.0) for d in ("fd", "exact")}
+    np.testing.assert_allclose(runs["fd"][0], runs["exact"][0], atol=1e-3)
+
+
+def test_set_grid_changes_N_and_kmax_without_recompiling():
+    c = _ctrl(rigid_body(), "single", "fd", N=20)
+    x = np.array([0.0, 0.0])
+    c.init(0.0, x)
+    for k in range(50):
+        c.update(k * 0.01, x)
+    u_before = c.stages[0, :2].copy()
+    module = c.problem.module
+    c.set_grid(N=40, kmax=8)
+    assert c.N == 40 and c.kmax == 8 and c.U.size == 40 * c.nuc and c.problem.module is module
+    np.testing.assert_allclose(c.stages[0, :2], u_before, rtol=0.05, atol=0.05)
+    u = c.update(0.5, x)
+    assert np.all(np.isfinite(u)) and c.stats.iterations <= 8
