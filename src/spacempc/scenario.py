@@ -300,6 +300,14 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("w_fuel", "float", 0.0, unit="1/N",
                doc="weight of sum sqrt(u^2 + eps^2) - eps (smooth |u|, fuel); 0 = paper", **_NONNEG),
         _Field("fuel_eps_N", "float", 1.0, unit="N", doc="smoothing eps of the fuel term", **_POS),
+        _Field("v_cruise_m_per_s", "float", 0.0, unit="m/s",
+               doc="cruise speed vc: velocity errors become vel - vc tanh(e / (vc tau)), e = distance "
+                   "to go of each body (speed-limited reference); 0 = paper", **_NONNEG),
+        _Field("cruise_tau_s", "float", 5.0, unit="s",
+               doc="time constant tau of the arrival (v_ref ~ e / tau near the target)", **_POS),
+        _Field("huber_m", "float", 0.0, unit="m",
+               doc="pseudo-Huber width d: position errors e^2 become 2 d (sqrt(d^2 + e^2) - d) "
+                   "(bounded far-away pull); 0 = paper", **_NONNEG),
     ),
     "bounds": (
         _Field("u_min_N", "vec", (0.0, -50.0), unit="N", length="nu", doc="lower input bounds"),
@@ -466,6 +474,9 @@ class Cost:
     w_opposing: float = 0.0
     w_fuel: float = 0.0
     fuel_eps_N: float = 1.0
+    v_cruise_m_per_s: float = 0.0
+    cruise_tau_s: float = 5.0
+    huber_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -1223,6 +1234,7 @@ def build_ocp(scenario: Scenario, *, plant: bool = False):
     s = scenario
     remedies = {} if plant else dict(
         w_opposing=s.cost.w_opposing, w_fuel=s.cost.w_fuel, fuel_eps_N=s.cost.fuel_eps_N,
+        v_cruise=s.cost.v_cruise_m_per_s, cruise_tau_s=s.cost.cruise_tau_s, huber_m=s.cost.huber_m,
         signed_input=s.cost.input_mode == "signed")
     common = dict(
         Q=s.cost.Q,
@@ -1432,7 +1444,8 @@ def build(scenario: Scenario) -> Built:
         controller=controller,
         plant=build_plant(scenario, build_ocp(scenario, plant=True)
                           if scenario.cost.input_mode == "signed" or scenario.cost.w_opposing
-                          or scenario.cost.w_fuel else getattr(controller, "problem", ocp)),
+                          or scenario.cost.w_fuel or scenario.cost.v_cruise_m_per_s
+                          or scenario.cost.huber_m else getattr(controller, "problem", ocp)),
         actuator=build_actuator(scenario),
         x0=np.asarray(scenario.task.x0, dtype=np.float64),
         x_target=np.asarray(scenario.task.x_target, dtype=np.float64),

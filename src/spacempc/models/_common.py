@@ -47,11 +47,19 @@ def bounded_thrusters(ocp: OCP, u_min, u_max, units="N") -> tuple[list[sp.Symbol
     return list(us), vs
 
 
-def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=0) -> None:
+def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=0,
+               pairs=(), v_cruise: float | None = None, cruise_tau_s: float = 5.0,
+               huber_m: float | None = None) -> None:
     """Set ``L`` and ``phi`` of SPEC §4 with every weight and the target as parameters:
 
     L = 1/2 [ (x - x_f)' Q (x - x_f) + sum r_i u_i^2 + sum r_{d,i} v_i^2 + g1 sum v_i + extra ]
     phi = 1/2 (x - x_f)' S_f (x - x_f)
+
+    Optional speed limit (issue 5, see :func:`cruise_errors`) for the ``(position index,
+    velocity index)`` ``pairs`` of the state: ``v_cruise`` (m/s) > 0 replaces each velocity
+    error by ``x_vel - x_f,vel - v_ref(e)``, ``huber_m`` (m) > 0 each position error term
+    ``q e^2`` by its pseudo-Huber ``q 2 d (sqrt(d^2 + e^2) - d)``. ``None`` or 0: no term
+    (the paper's cost, same hash). ``phi`` keeps the plain quadratic errors.
     """
     nx, nu = len(xs), len(us)
     Qv = vector("Q", Q, nx, nonneg=True)
@@ -68,12 +76,53 @@ def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=
     rd = [ocp.param(f"r{nu + i + 1}", Dv[i], units="1/N^2") for i in range(nu)]
     g1s = ocp.param("g1", g, units="1/N")
     e = [xi - ti for xi, ti in zip(xs, xt)]
-    L = sum(qi * ei**2 for qi, ei in zip(q, e))
+    terms = cruise_errors(ocp, xs, xt, pairs, v_cruise=v_cruise, cruise_tau_s=cruise_tau_s,
+                          huber_m=huber_m)
+    L = sum(qi * terms.get(i, e[i] ** 2) for i, qi in enumerate(q))
     L += sum(ri * ui**2 for ri, ui in zip(r, us))
     L += sum(ri * vi**2 for ri, vi in zip(rd, vs))
     L += g1s * sum(vs)
     ocp.stage_cost = sp.Rational(1, 2) * (L + extra)
     ocp.terminal_cost = sp.Rational(1, 2) * sum(si * ei**2 for si, ei in zip(sf, e))
+
+
+def cruise_errors(ocp: OCP, xs, xt, pairs, *, v_cruise: float | None = None,
+                  cruise_tau_s: float = 5.0, huber_m: float | None = None) -> dict[int, sp.Expr]:
+    """Speed-limited tracking terms (issue 5): ``{state index: squared-error replacement}``.
+
+    For each ``(ip, iv)`` in ``pairs`` (position and velocity indices of one body), with
+    ``e = x_f[ip] - x[ip]`` the distance still to go:
+
+    * ``v_cruise`` = ``vc`` (m/s) > 0: the velocity error becomes ``x[iv] - x_f[iv] - v_ref(e)``
+      with the speed-limited reference ``v_ref(e) = vc tanh(e / (vc tau))``, ``tau =
+      cruise_tau_s`` (s): about ``e / tau`` near the target (first-order arrival with time
+      constant ``tau``), saturating at ``+-vc`` far away (cruise speed, i.e. impulse
+      ``~ 2 m vc``);
+    * ``huber_m`` = ``d`` (m) > 0: the position error ``e^2`` becomes the pseudo-Huber
+      ``2 d (sqrt(d^2 + e^2) - d)``, equal to ``e^2`` near the target and growing only like
+      ``2 d |e|`` far away, so the far-away pull is bounded.
+
+    Both are smooth (derivatives come from SymPy). ``None`` or 0 adds nothing: no entry and no
+    parameter. Parameters created otherwise: ``v_cruise`` (m/s) and ``cruise_tau`` (s);
+    ``huber`` (m).
+    """
+    vc = 0.0 if v_cruise is None else scalar("v_cruise", v_cruise, nonneg=True)
+    tau = scalar("cruise_tau_s", cruise_tau_s, positive=True)
+    d = 0.0 if huber_m is None else scalar("huber_m", huber_m, nonneg=True)
+    out: dict[int, sp.Expr] = {}
+    if (vc > 0 or d > 0) and not pairs:
+        raise ValueError("v_cruise/huber_m: the model has no (position, velocity) pairs")
+    if vc > 0:
+        vcs = ocp.param("v_cruise", vc, units="m/s")
+        taus = ocp.param("cruise_tau", tau, units="s")
+        for ip, iv in pairs:
+            v_ref = vcs * sp.tanh((xt[ip] - xs[ip]) / (vcs * taus))
+            out[iv] = (xs[iv] - xt[iv] - v_ref) ** 2
+    if d > 0:
+        ds = ocp.param("huber", d, units="m")
+        for ip, _ in pairs:
+            out[ip] = 2 * ds * (sp.sqrt(ds**2 + (xs[ip] - xt[ip]) ** 2) - ds)
+    return out
 
 
 def remedy_cost(ocp: OCP, us, *, w_opposing: float = 0.0, w_fuel: float = 0.0,

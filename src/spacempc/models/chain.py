@@ -33,6 +33,9 @@ def flexible_chain(
     fuel_eps_N: float = 1.0,
     signed_input: bool = False,
     split_eps_N: float = 0.5,
+    v_cruise: float | None = None,
+    cruise_tau_s: float = 5.0,
+    huber_m: float | None = None,
 ) -> OCP:
     """A chain of ``n`` bodies on a line, body ``i+1`` behind body ``i`` by the rest length.
 
@@ -71,6 +74,11 @@ def flexible_chain(
         so the total force is exact. ``R`` and ``r_dummy`` are averaged.
     split_eps_N : float, default 0.5
         Smoothing ``e`` of that split (N), > 0.
+    v_cruise, cruise_tau_s, huber_m : float, optional
+        Speed-limited tracking of :func:`~spacempc.models._common.cruise_errors` for every body
+        (default None: none): velocity error ``vel_i - v_ref(e_i)``, ``v_ref = v_cruise
+        tanh(e_i / (v_cruise cruise_tau_s))``, ``e_i`` the body's own distance to its target
+        (m/s, s); pseudo-Huber position errors (m).
 
     Masses ``m1..mn``, ``k1..``, ``c1..``, ``l``, ``w_gap``, ``gap``, the weights and the target
     are OCP parameters (changeable without recompiling).
@@ -134,6 +142,8 @@ def flexible_chain(
     gap_cost = sum(wgs * (pos[i] - pos[i + 1] - gps) ** 2 for i in range(n - 1))
     gap_cost += remedy_cost(ocp, us, w_opposing=0.0 if signed_input else w_opposing, w_fuel=w_fuel,
                             fuel_eps_N=fuel_eps_N)
-    paper_cost(ocp, list(xs), us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f, extra=gap_cost)
+    paper_cost(ocp, list(xs), us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f, extra=gap_cost,
+               pairs=[(2 * i, 2 * i + 1) for i in range(n)], v_cruise=v_cruise,
+               cruise_tau_s=cruise_tau_s, huber_m=huber_m)
     ocp.validate()
     return ocp

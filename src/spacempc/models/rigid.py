@@ -24,6 +24,9 @@ def rigid_body(
     w_fuel: float = 0.0,
     fuel_eps_N: float = 1.0,
     signed_input: bool = False,
+    v_cruise: float | None = None,
+    cruise_tau_s: float = 5.0,
+    huber_m: float | None = None,
 ) -> OCP:
     """The servicers rigidly attached to the passive body: ``x1' = x2, x2' = (u1 + u2) / m``.
 
@@ -44,6 +47,10 @@ def rigid_body(
     signed_input : bool, default False
         One signed input ``u1`` in ``[u_min[1], u_max[0]]`` instead of the thruster pair (use
         with :class:`spacempc.actuators.SignedToPair`); ``R`` and ``r_dummy`` are averaged.
+    v_cruise, cruise_tau_s, huber_m : float, optional
+        Speed-limited tracking of :func:`~spacempc.models._common.cruise_errors` (default
+        None: none): velocity error ``x2 - v_ref(e)``, ``v_ref = v_cruise tanh(e / (v_cruise
+        cruise_tau_s))``, ``e = xf1 - x1`` (m/s, s); pseudo-Huber position error (m).
 
     Every weight, the mass and the target are parameters of the OCP (``m``, ``q1, q2``,
     ``r1..r4``, ``g1``, ``xf1, xf2``, ``sf1, sf2``): change them without recompiling.
@@ -68,6 +75,7 @@ def rigid_body(
     extra = remedy_cost(ocp, us, w_opposing=0.0 if signed_input else w_opposing, w_fuel=w_fuel,
                         fuel_eps_N=fuel_eps_N)
     paper_cost(ocp, [x1, x2], us, vs, Q=Q, R=R, r_dummy=r_dummy, g1=g1, x_target=x_target, S_f=S_f,
-               extra=extra)
+               extra=extra, pairs=[(0, 1)], v_cruise=v_cruise, cruise_tau_s=cruise_tau_s,
+               huber_m=huber_m)
     ocp.validate()
     return ocp
