@@ -240,6 +240,21 @@ def _cmd_campaign(args) -> int:
     return EXIT_OK
 
 
+def _configure_bench(p):
+    from spacempc.bench import add_arguments
+
+    add_arguments(p)
+
+
+@command("bench", "benchmark C/GMRES (N, kmax, shooting, derivatives) against IPOPT; table and plot",
+         _configure_bench)
+def _cmd_bench(args) -> int:
+    from spacempc.bench import main_from_args
+
+    main_from_args(args)
+    return EXIT_OK
+
+
 # ----------------------------------------------------------------------------------------------
 # Entry point
 # ----------------------------------------------------------------------------------------------
