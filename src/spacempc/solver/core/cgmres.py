@@ -16,7 +16,7 @@ from spacempc.solver.gmres import arnoldi_givens, gmres_combine
 
 from .linear import apply_pinv, base_values, carve, condensation, sweep
 from .problem import NU, NUC, NX, f
-from .shooting import F
+from .shooting import F, F_store
 
 
 @njit(cache=True)
@@ -184,9 +184,12 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     if condense:
         for j in range(NX):
             X[0, j] = x[j]
+        base_values(t, T, U, X, LMD, p, ws, True)
     else:
-        F(U, x, t, T, p, X, LMD, xs[2], vecs[0])
-    base_values(t, T, U, X, LMD, p, ws, condense)
+        # single shooting: X, LMD follow from U; RX = RL = 0 stay zero (never written)
+        F_store(U, x, t, T, p, X, LMD, ws[0], ws[1], RU.reshape(N * NUC))
+        for j in range(NX):
+            ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
     if condense:
         condensation(t, T, U, X, LMD, p, ws, mode, h)
     dx0 = xs[0]
@@ -240,14 +243,20 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
                 du[i] += pv[i]
         else:
             gmres_combine(V, Hm, g, m, y, du)
-    # the rates of every unknown along the solved input rate
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
     res2 = 0.0
+    if condense:
+        # the rates of every unknown (w, X, LMD) along the solved input rate
+        sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
+        for i in range(N):
+            for k in range(NUC):
+                dU[i * NUC + k] = dZ[i, k]
+    else:
+        for i in range(nk):
+            dU[i] = du[i]
     for i in range(N):
         for k in range(NUC):
             res2 += RU[i, k] * RU[i, k]
-            dU[i * NUC + k] = dZ[i, k]
-            U[i * NUC + k] += dt * dZ[i, k]
+            U[i * NUC + k] += dt * dU[i * NUC + k]
     if condense:
         for i in range(N):
             for j in range(NX):

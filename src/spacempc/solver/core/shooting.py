@@ -33,3 +33,24 @@ def F(U, x0, t, T, p, X, LMD, fbuf, out):
         hxhu(ti, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, fbuf, out[i * NUC:(i + 1) * NUC])
         for j in range(NX):
             LMD[i, j] = LMD[i + 1, j] + dtau * fbuf[j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def F_store(U, x0, t, T, p, X, LMD, FI, HXI, out):
+    """:func:`F`, also keeping ``f`` and ``H_x`` of every stage (``FI``, ``HXI``: ``(N, NX)``)
+    for the linearised sweeps."""
+    N = U.shape[0] // NUC
+    dtau = T / N
+    for j in range(NX):
+        X[0, j] = x0[j]
+    for i in range(N):
+        ti = t + i * dtau
+        f(ti, X[i], U[i * NUC:(i + 1) * NUC], p, FI[i])
+        for j in range(NX):
+            X[i + 1, j] = X[i, j] + dtau * FI[i, j]
+    phix(t + T, X[N], p, LMD[N])
+    for i in range(N - 1, -1, -1):
+        ti = t + i * dtau
+        hxhu(ti, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, HXI[i], out[i * NUC:(i + 1) * NUC])
+        for j in range(NX):
+            LMD[i, j] = LMD[i + 1, j] + dtau * HXI[i, j]
