@@ -108,14 +108,19 @@ def test_rk4_is_fourth_order():
     assert 12.0 < errs[0] / errs[1] < 20.0  # ~16 for a 4th-order method
 
 
-def test_numba_path_equals_python_path():
-    prob = spring_problem()
-    plant = RK4Plant(prob, substeps=3)
-    assert plant._use_numba
-    prof = np.array([[1.0], [-2.0], [0.5]])
-    x = plant.step(0.1, np.array([0.3, -0.2]), prof, 0.05)
-    ref = rk4_step(_spring_damper.py_func, 0.1, np.array([0.3, -0.2]), prof, 0.05 / 3, 3, plant.p)
-    np.testing.assert_allclose(x, ref, rtol=1e-14, atol=1e-15)
+def test_compiled_path_equals_python_path():
+    """A compiled problem's RK4 (generated package) equals the Python reference loop."""
+    from spacempc.codegen import compile_ocp
+    from spacempc.models import flexible_chain
+
+    prob = compile_ocp(flexible_chain())
+    plant = RK4Plant(prob, params={"m2": 350.0}, substeps=3)
+    assert plant._rk4 is not None
+    prof = np.array([[50.0, 0.0], [0.0, -50.0], [20.0, -5.0]])
+    x0 = np.array([1.6, 0.1, 0.0, 0.05, -1.4, 0.0])
+    x = plant.step(0.1, x0, prof, 0.05)
+    ref = rk4_step(prob.f, 0.1, x0, prof, 0.05 / 3, 3, plant.p)
+    np.testing.assert_allclose(x, ref, rtol=1e-13, atol=1e-14)
 
 
 def test_python_kernel_fallback():
@@ -125,7 +130,7 @@ def test_python_kernel_fallback():
 
     prob = FakeProblem(f, ["m"], [2.0], 2, 1)
     plant = RK4Plant(prob)
-    assert not plant._use_numba
+    assert plant._rk4 is None
     np.testing.assert_allclose(plant.step(0.0, np.zeros(2), [[4.0]], 1.0), [1.0, 2.0])
 
 

@@ -29,8 +29,8 @@ def rk4_step(f, t: float, x: np.ndarray, profile: np.ndarray, dt_seg: float, sub
              p: np.ndarray) -> np.ndarray:
     """Integrate ``x' = f(t, x, u, p)`` with classic RK4 over a piecewise-constant input.
 
-    Pure-Python reference loop (works with any callable ``f(t, x, u, p, out)``); the plant uses
-    a numba-compiled twin of it when ``f`` is a numba dispatcher.
+    Pure-Python reference loop (works with any callable ``f(t, x, u, p, out)``); for a compiled
+    problem the plant uses its compiled twin (``spacempc.solver.core.integrate.rk4``).
 
     Parameters
     ----------
@@ -75,55 +75,6 @@ def rk4_step(f, t: float, x: np.ndarray, profile: np.ndarray, dt_seg: float, sub
             f(tt + h, xc + h * k3, u, p, k4)
             xc += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return xc
-
-
-_RK4_NUMBA = None
-
-
-def _numba_rk4():
-    """Build (once) the numba twin of :func:`rk4_step`; it takes the kernel as an argument."""
-    global _RK4_NUMBA
-    if _RK4_NUMBA is None:
-        import numba
-
-        @numba.njit(cache=False)
-        def _rk4(f, t, x, profile, dt_seg, substeps, p):  # pragma: no cover - compiled
-            nx = x.shape[0]
-            k1 = np.empty(nx)
-            k2 = np.empty(nx)
-            k3 = np.empty(nx)
-            k4 = np.empty(nx)
-            xt = np.empty(nx)
-            xc = x.copy()
-            h = dt_seg / substeps
-            for s in range(profile.shape[0]):
-                u = profile[s]
-                for j in range(substeps):
-                    tt = t + s * dt_seg + j * h
-                    f(tt, xc, u, p, k1)
-                    for i in range(nx):
-                        xt[i] = xc[i] + 0.5 * h * k1[i]
-                    f(tt + 0.5 * h, xt, u, p, k2)
-                    for i in range(nx):
-                        xt[i] = xc[i] + 0.5 * h * k2[i]
-                    f(tt + 0.5 * h, xt, u, p, k3)
-                    for i in range(nx):
-                        xt[i] = xc[i] + h * k3[i]
-                    f(tt + h, xt, u, p, k4)
-                    for i in range(nx):
-                        xc[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            return xc
-
-        _RK4_NUMBA = _rk4
-    return _RK4_NUMBA
-
-
-def _is_numba_dispatcher(f) -> bool:
-    try:
-        from numba.core.dispatcher import Dispatcher
-    except Exception:  # pragma: no cover - numba is a dependency
-        return False
-    return isinstance(f, Dispatcher)
 
 
 def _looks_compiled(problem) -> bool:
@@ -215,7 +166,10 @@ class RK4Plant:
         if not np.all(np.isfinite(self.p)):
             raise ValueError(f"params: expected finite parameter values, got {self.p!r}")
         self._f = problem.f
-        self._use_numba = _is_numba_dispatcher(self._f)
+        # A CompiledProblem carries an RK4 compiled against its own kernel (cached on disk);
+        # anything else offering f(t, x, u, p, out) runs the Python reference loop.
+        core = getattr(problem, "core", None)
+        self._rk4 = core("integrate").rk4 if callable(core) else None
 
     # -- hooks ------------------------------------------------------------------------------
     def transform_input(self, t: float, profile: np.ndarray, dt: float) -> np.ndarray:
@@ -273,15 +227,8 @@ class RK4Plant:
         prof = self._check_profile(profile, "profile")
         prof = self._check_profile(self.transform_input(t, prof, dt), "transform_input(...) result")
         dt_seg = dt / prof.shape[0]
-        if self._use_numba:
-            try:
-                return _numba_rk4()(self._f, t, x, prof, dt_seg, self.substeps, self.p)
-            except Exception as exc:  # typing failure of an unusual kernel: use the Python loop
-                import numba
-
-                if not isinstance(exc, numba.core.errors.NumbaError):
-                    raise
-                self._use_numba = False
+        if self._rk4 is not None:
+            return self._rk4(t, x, prof, dt_seg, self.substeps, self.p)
         return rk4_step(self._f, t, x, prof, dt_seg, self.substeps, self.p)
 
     def _check_profile(self, profile, name: str) -> np.ndarray:
