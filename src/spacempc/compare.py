@@ -36,8 +36,18 @@ __all__ = ["VARIANTS", "PAPER_SCENARIOS", "COLUMNS", "ComparisonTable", "compare
 #: The paper's two scenarios (``compare all`` runs both).
 PAPER_SCENARIOS = ("direct", "cooperative")
 
-#: Built-in variants: name -> (description, overrides). ``paper`` is the reference.
-VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
+#: Speed-limited tracking (issue 5): a cruise speed suits one move length and time budget, so
+#: the cruise variants' overrides depend on the scenario (``"*"``: any other scenario).
+_CRUISE = {
+    "direct": ("cost.v_cruise_m_per_s=1.5", "cost.cruise_tau_s=2.0", "cost.huber_m=0.5"),
+    "*": ("cost.v_cruise_m_per_s=0.5", "cost.cruise_tau_s=4.0", "cost.huber_m=0.5"),
+}
+_SIGNED = ("cost.input_mode=signed",)
+_PWPF = ("actuator.kind=pwpf", "actuator.pwpf_tau_s=2.0")
+
+#: Built-in variants: name -> (description, overrides). ``paper`` is the reference. Overrides
+#: are a tuple (every scenario) or a mapping ``scenario name -> tuple`` with ``"*"`` for the rest.
+VARIANTS: dict[str, tuple[str, tuple[str, ...] | Mapping[str, tuple[str, ...]]]] = {
     "paper": ("paper: deadband f_t = 5 N (eq. 4-5), thruster pair, +g1 v dummy term", ()),
     "schmitt": ("Schmitt trigger on 5 N / off 2.5 N, min on/off 0.2 s",
                 ("actuator.kind=schmitt", "actuator.off_N=2.5", "actuator.min_on_s=0.2",
@@ -52,6 +62,12 @@ VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
                ("cost.input_mode=signed",)),
     "signed_pwpf": ("signed force + PWPF (tau 2 s)",
                     ("cost.input_mode=signed", "actuator.kind=pwpf", "actuator.pwpf_tau_s=2.0")),
+    "signed_cruise": ("signed force + deadband, speed-limited velocity reference vel - vc tanh(e / (vc tau)) "
+                      "and pseudo-Huber position error (direct: vc 1.5 m/s, tau 2 s; else vc 0.5 m/s, "
+                      "tau 4 s; d 0.5 m)",
+                      {k: _SIGNED + v for k, v in _CRUISE.items()}),
+    "signed_cruise_pwpf": ("signed_cruise + PWPF (tau 2 s)",
+                           {k: _SIGNED + v + _PWPF for k, v in _CRUISE.items()}),
 }
 
 #: Columns of the table, in order: (key, header with unit).
@@ -124,11 +140,14 @@ class ComparisonTable:
         lines.append("Variants:")
         seen = set()
         for r in self.rows:
-            if r["variant"] in seen:
-                continue
-            seen.add(r["variant"])
             ov = ", ".join(r.get("overrides") or ()) or "(none)"
-            lines.append(f"- `{r['variant']}`: {r.get('description', '')} -- `{ov}`")
+            if (r["variant"], ov) in seen:
+                continue
+            differs = any(q["variant"] == r["variant"] and
+                          (", ".join(q.get("overrides") or ()) or "(none)") != ov for q in self.rows)
+            where = f" ({r['scenario']})" if differs else ""
+            seen.add((r["variant"], ov))
+            lines.append(f"- `{r['variant']}`{where}: {r.get('description', '')} -- `{ov}`")
         return "\n".join(lines) + "\n"
 
     def to_json(self) -> dict[str, Any]:
@@ -165,9 +184,9 @@ def _resolve_variants(variants) -> list[tuple[str, str, tuple[str, ...]]]:
                 raise sc.ScenarioError(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}",
                                        key="variants")
             desc, ov = VARIANTS[v]
-            out.append((v, desc, tuple(ov)))
+            out.append((v, desc, _as_overrides(ov)))
         elif isinstance(v, Sequence) and len(v) == 2 and isinstance(v[0], str):
-            out.append((v[0], v[0], tuple(v[1])))
+            out.append((v[0], v[0], _as_overrides(v[1])))
         else:
             raise sc.ScenarioError(f"expected a variant name or (name, overrides), got {v!r}",
                                    key="variants")
@@ -178,6 +197,19 @@ def _resolve_variants(variants) -> list[tuple[str, str, tuple[str, ...]]]:
     if len(set(names)) != len(names):
         raise sc.ScenarioError(f"variant names repeat: {names}", key="variants")
     return out
+
+
+def _as_overrides(ov):
+    """A tuple of overrides, or a dict ``scenario name -> tuple`` (``"*"``: the rest)."""
+    if isinstance(ov, Mapping):
+        return {str(k): tuple(v) for k, v in ov.items()}
+    return tuple(ov)
+
+
+def _overrides_for(ov, scenario_name: str) -> tuple[str, ...]:
+    if isinstance(ov, Mapping):
+        return tuple(ov.get(scenario_name, ov.get("*", ())))
+    return ov
 
 
 def _resolve_scenarios(scenario) -> list[str]:
@@ -231,8 +263,9 @@ def compare(scenario: str | os.PathLike | Iterable = "cooperative", *, variants=
     scenario : str, path, or iterable of them, default "cooperative"
         Base scenario(s); ``"all"`` means both paper scenarios (:data:`PAPER_SCENARIOS`).
     variants : iterable of str or (name, overrides), or comma-separated str, optional
-        Names from :data:`VARIANTS` (default: all of them) or custom ``(name, [overrides])``;
-        ``paper`` is always included (first) as the reference.
+        Names from :data:`VARIANTS` (default: all of them) or custom ``(name, [overrides])``
+        (or ``(name, {scenario name: [overrides], "*": [overrides]})``); ``paper`` is always
+        included (first) as the reference.
     overrides : iterable of str
         ``section.key=value`` applied to the base before every variant's own overrides.
     duration_s : float, optional
@@ -260,6 +293,7 @@ def compare(scenario: str | os.PathLike | Iterable = "cooperative", *, variants=
     for name in _resolve_scenarios(scenario):
         base = sc.load(name, base_over)
         for vname, desc, ov in vs:
+            ov = _overrides_for(ov, base.name)
             plan.append((base.name, vname, desc, ov, base.with_overrides(list(ov))))
     table = ComparisonTable()
     for sname, vname, desc, ov, s in plan:
