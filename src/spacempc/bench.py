@@ -21,8 +21,8 @@ Update time
     just-in-time compilation (or the load of its cached machine code) is not timed.
 ``||F||``
     The optimality residual of the solution held at each sample (``controller.stats.residual``),
-    median and maximum over the run; ``F_max_settled`` is the maximum after
-    :data:`SETTLED_AFTER_S` (the growing horizon's start-up transient excluded).
+    median and maximum over the run; ``F_max_final`` is the maximum over the last
+    :data:`FINAL_WINDOW` (20 %) of the run.
 Closed-loop cost
     ``J_cl = sum_k dt * 1/2 [ (x_k - x_f)' Q (x_k - x_f) + u_k' R u_k + w_gap sum_gaps
     (x_i - x_j - gap)^2 ]`` along the recorded closed loop: ``x_k`` the plant state at the start
@@ -43,8 +43,10 @@ Diverged
 
     * ``non-finite``: the controller returned a non-finite input or the state became non-finite
       (the run stopped early), or ``||F||`` became non-finite;
-    * ``residual blow-up``: ``||F|| > BLOWUP_ANYWHERE`` at any sample, or
-      ``||F|| > BLOWUP_SETTLED`` after :data:`SETTLED_AFTER_S`;
+    * ``residual blow-up``: ``||F|| > BLOWUP_ANYWHERE`` (1e6) at any sample, or, for runs of at
+      least :data:`BLOWUP_FINAL_MIN_DURATION_S`, ``F_max_final > BLOWUP_FINAL`` (1.0): the
+      continuation did not get back to the optimum by the end of the run (transients of ``||F||``
+      at start-up and where an input leaves its bound are normal and are not flagged);
     * ``target missed``: the run covers the scenario's full duration and the final error exceeds
       the scenario's settling band (``settle_band * |move|``, 0.5 m for both paper scenarios), or
       the final error exceeds IPOPT's (same scenario and N) by more than that band;
@@ -94,17 +96,20 @@ __all__ = [
     "linearity",
     "QUICK",
     "COLUMNS",
-    "SETTLED_AFTER_S",
-    "BLOWUP_SETTLED",
+    "FINAL_WINDOW",
+    "BLOWUP_FINAL",
     "BLOWUP_ANYWHERE",
 ]
 
-#: ``||F||`` after this time (s) is checked against :data:`BLOWUP_SETTLED`: by then the growing
-#: horizon ``T(t) = T_f (1 - exp(-t))`` has reached 99 % of ``T_f``.
-SETTLED_AFTER_S = 5.0
-#: Largest ``||F||`` accepted after :data:`SETTLED_AFTER_S` (converged runs stay below ~2).
-BLOWUP_SETTLED = 10.0
-#: Largest ``||F||`` accepted at any sample, start-up transient included (converged runs: < 5e3).
+#: ``F_max_final`` is the largest ``||F||`` over this last fraction of the run.
+FINAL_WINDOW = 0.2
+#: Largest ``F_max_final`` accepted (a tracking run ends with ``||F||`` ~ 1e-3; transients while
+#: the growing horizon builds up and while an input leaves its bound reach 10-5e3 but recover).
+BLOWUP_FINAL = 1.0
+#: The final-window check applies to runs of at least this duration (s): shorter runs end
+#: inside the start-up transient.
+BLOWUP_FINAL_MIN_DURATION_S = 10.0
+#: Largest ``||F||`` accepted at any sample, transients included (converged runs: < 5e3).
 BLOWUP_ANYWHERE = 1e6
 
 #: Quick mode (``spacempc bench --quick``, ``benchmarks/bench_solvers.py --quick``).
@@ -114,7 +119,7 @@ QUICK: dict[str, Any] = dict(N=(25, 50), kmax=(5,), duration_s=2.0, startup=Fals
 COLUMNS: tuple[str, ...] = (
     "scenario", "solver", "N", "kmax", "shooting", "derivatives", "duration_s", "n_updates",
     "update_median_us", "update_p99_us", "update_max_us", "iterations_mean",
-    "F_median", "F_max", "F_max_settled",
+    "F_median", "F_max", "F_max_final",
     "J_cl", "J_ratio", "J_diff_pct",
     "final_error_m", "final_error_ipopt_m", "final_error_diff_m",
     "speedup_vs_ipopt", "diverged", "reason", "wall_s",
@@ -228,7 +233,8 @@ def _summarise(result, built, wall_s: float) -> dict[str, Any]:
     F = np.asarray(result.residual, dtype=float)
     t = np.asarray(result.t, dtype=float)
     m = result.metrics(built.task)
-    settled = F[t >= SETTLED_AFTER_S]
+    n_final = int(math.ceil(FINAL_WINDOW * t.size))
+    final = F[t.size - n_final:] if n_final else F[:0]
     its = np.asarray(result.iterations, dtype=float)
     its = its[its >= 0]
     row = {
@@ -240,7 +246,7 @@ def _summarise(result, built, wall_s: float) -> dict[str, Any]:
         "iterations_mean": float(np.mean(its)) if its.size else float("nan"),
         "F_median": float(np.nanmedian(F)) if F.size else float("nan"),
         "F_max": float(np.max(F)) if F.size else float("nan"),
-        "F_max_settled": float(np.max(settled)) if settled.size else float("nan"),
+        "F_max_final": float(np.max(final)) if final.size else float("nan"),
         "J_cl": closed_loop_cost(result, s),
         "final_error_m": _finite_or_nan(m.get("final_error_m")),
         "wall_s": wall_s,
@@ -253,9 +259,10 @@ def _summarise(result, built, wall_s: float) -> dict[str, Any]:
     if F.size and np.all(np.isfinite(F)):
         if row["F_max"] > BLOWUP_ANYWHERE:
             reasons.append(f"residual blow-up (||F|| max {row['F_max']:.3g} > {BLOWUP_ANYWHERE:g})")
-        elif settled.size and row["F_max_settled"] > BLOWUP_SETTLED:
-            reasons.append(f"residual blow-up (||F|| {row['F_max_settled']:.3g} > {BLOWUP_SETTLED:g} "
-                           f"after {SETTLED_AFTER_S:g} s)")
+        elif final.size and float(s.simulation.duration_s) >= BLOWUP_FINAL_MIN_DURATION_S \
+                and row["F_max_final"] > BLOWUP_FINAL:
+            reasons.append(f"residual blow-up (||F|| {row['F_max_final']:.3g} > {BLOWUP_FINAL:g} "
+                           f"in the last {100 * FINAL_WINDOW:g} % of the run)")
     row["_band_m"] = built.task.band * abs(built.task.target_m - built.task.start_m)
     row["_reasons"] = reasons
     return row
@@ -768,7 +775,8 @@ class BenchmarkResult:
               "the closed loop, without the solver's dummy-input terms, compared with the IPOPT run "
               "of the same scenario and N; final error = |x_final(passive body) − target|; speed-up = "
               "IPOPT median / cell median. Diverged: non-finite input/state/‖F‖; residual blow-up "
-              f"(‖F‖ > {BLOWUP_ANYWHERE:g} anywhere or > {BLOWUP_SETTLED:g} after {SETTLED_AFTER_S:g} s); "
+              f"(‖F‖ > {BLOWUP_ANYWHERE:g} anywhere, or > {BLOWUP_FINAL:g} in the last "
+              f"{100 * FINAL_WINDOW:g} % of a run of >= {BLOWUP_FINAL_MIN_DURATION_S:g} s); "
               "target missed (full-duration run ending outside the 2 % settling band, 0.5 m, or more than "
               "that band behind IPOPT); exception.", ""]
         L += ["## Targets (measured, not asserted)", "", "| target | measured | met |", "|---|---|---|"]
@@ -812,7 +820,7 @@ class BenchmarkResult:
         L += ["## All cells", ""]
         tab = self.table if full else self.table[(self.table["N"] == 50) | (self.table["solver"] == "ipopt")]
         L += _md_table(tab, _MD_COLS)
-        L += ["", "Machine-readable: `bench.csv` (every column, including ‖F‖ after the transient, "
+        L += ["", "Machine-readable: `bench.csv` (every column, including ‖F‖ max over the last 20 % of the run, "
               "J_cl itself, mean GMRES iterations, cell wall time); figure: `update_time_vs_N.png`.", ""]
         return "\n".join(L)
 
