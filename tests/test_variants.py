@@ -118,3 +118,17 @@ def test_set_grid_changes_N_and_kmax_without_recompiling():
     np.testing.assert_allclose(c.stages[0, :2], u_before, rtol=0.05, atol=0.05)
     u = c.update(0.5, x)
     assert np.all(np.isfinite(u)) and c.stats.iterations <= 8
+
+
+@pytest.mark.parametrize("shooting,derivatives", VARIANTS)
+def test_non_finite_state_raises_and_keeps_the_solution(shooting, derivatives):
+    c = _ctrl(rigid_body(), shooting, derivatives)
+    x = np.array([1.0, 0.0])
+    c.init(0.0, x)
+    c.update(0.0, x)
+    U = c.U.copy()
+    with pytest.raises(ValueError, match="finite state"):
+        c.update(0.01, np.array([np.nan, 0.0]))
+    np.testing.assert_array_equal(c.U, U)
+    assert c.stats.solution_max == pytest.approx(np.abs(U).max())
+    assert np.isfinite(c.stats.costate_max)

@@ -34,12 +34,18 @@ class UpdateStats:
         Wall time of the public ``update`` call, s.
     status : str
         ``"ok"``, ``"degraded"`` or ``"failed"``.
+    solution_max : float
+        ``max |U|`` of the advanced solution (``inf`` if any entry is not finite).
+    costate_max : float
+        ``max |lmd|`` along the prediction at ``t`` (``inf`` if any is not finite).
     """
 
     residual: float = float("nan")
     iterations: int = 0
     update_time_s: float = 0.0
     status: str = STATUS_OK
+    solution_max: float = float("nan")
+    costate_max: float = float("nan")
 
 
 def _as_problem(problem) -> CompiledProblem:
@@ -352,26 +358,36 @@ class CGMRES:
         -------
         ndarray, shape (nu,)
             ``u_0`` of ``U(t + dt)`` (continuous MPC output), to hold over ``[t, t + dt)``.
+
+        Raises
+        ------
+        ValueError
+            For a state of the wrong shape or with non-finite entries (the solution is left
+            untouched).
         """
         tic = time.perf_counter()
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.nx,):
             self._check_x(x)
         if self._variant == "fd":
-            res, k = self._core.update(
+            res, k, umax, lmax = self._core.update(
                 float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
             )
         else:
-            res, k = self._core.update_linear(
+            res, k, umax, lmax = self._core.update_linear(
                 float(t), x, self.U, self.dU, self.X, self.LMD, self._D, self.p, self._cfg, self._W,
                 self._V, self._Hm, self._vecs, self._small, self._xs, self._mode, int(self._multiple),
             )
+        if k < 0:
+            raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
         u = self.U[: self.nu].copy()
         self._t_last, self._x_last = t, x
         st = self.stats
         st.residual = res
         st.iterations = k
-        st.status = STATUS_OK if res == res and res < np.inf else STATUS_FAILED
+        st.status = STATUS_OK if res == res and res < np.inf and umax < np.inf else STATUS_FAILED
+        st.solution_max = umax
+        st.costate_max = lmax
         st.update_time_s = time.perf_counter() - tic
         return u
 

@@ -290,7 +290,20 @@ class Supervisor:
             return None, f"update returned shape {u.shape}, expected ({self.nu},)"
         if not np.all(np.isfinite(u)) or np.max(np.abs(u)) > lim:
             return None, f"input u = {u.tolist()} is non-finite or beyond value_limit {lim:g}"
-        U = getattr(ctrl, "U", None)
+        umax = float(self._stat(inner, "solution_max", float("nan")))
+        lmax = float(self._stat(inner, "costate_max", float("nan")))
+        if not math.isnan(umax) and not math.isnan(lmax):
+            # the controller reports its own max |U| and max |lambda| (CGMRES does, computed in
+            # its compiled update): no need to scan the solution or recompute the costates here
+            if not umax <= lim:
+                return None, f"solution U is non-finite or exploded: max |U| = {umax:.3g} > value_limit {lim:g}"
+            if self.check_costates and not lmax <= lim:
+                return None, f"costates are non-finite or exploded: max |lambda| = {lmax:.3g} > value_limit {lim:g}"
+            U = None
+            fast = True
+        else:
+            U = getattr(ctrl, "U", None)
+            fast = False
         if U is not None:
             U = np.asarray(U, dtype=float)
             if not np.all(np.isfinite(U)):
@@ -304,7 +317,7 @@ class Supervisor:
                 return None, f"residual ||F|| = {res:.3g} > residual_limit {self.residual_limit:g}"
         if str(self._stat(inner, "status", "ok")) == "failed":
             return None, "the controller reported status 'failed'"
-        if self.check_costates and callable(getattr(ctrl, "predicted_costates", None)):
+        if self.check_costates and not fast and callable(getattr(ctrl, "predicted_costates", None)):
             try:
                 lmd = np.asarray(ctrl.predicted_costates(t, x), dtype=float)
             except Exception as e:

@@ -36,6 +36,28 @@ def horizon_rate(t, T_f, alpha):
 
 
 @njit(cache=True)
+def all_finite(a):
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def max_abs(a):
+    """``max |a|`` over a 1-D or 2-D array; ``inf`` if any entry is not finite."""
+    m = 0.0
+    flat = a.reshape(a.size)
+    for i in range(flat.shape[0]):
+        v = abs(flat[i])
+        if not math.isfinite(v):
+            return math.inf
+        if v > m:
+            m = v
+    return m
+
+
+@njit(cache=True)
 def norm(a):
     s = 0.0
     for i in range(a.shape[0]):
@@ -82,8 +104,11 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     """Advance ``U(t) -> U(t + dt)`` in place, solving ``F_U dU = -zeta F - F_x x' - F_t``
     by forward differences and GMRES warm-started at the previous ``dU``.
 
-    Returns ``(||F(U(t), x, t)||, Krylov vectors used)``.
+    Returns ``(||F(U(t), x, t)||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|)``; a
+    non-finite ``x`` returns ``(nan, -1, nan, nan)`` and leaves ``U`` untouched.
     """
+    if not all_finite(x):
+        return math.nan, -1, math.nan, math.nan
     T_f = cfg[0]
     alpha = cfg[1]
     h = cfg[2]
@@ -105,6 +130,7 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     for j in range(NX):
         x1[j] = x[j] + h * dx[j]
     F(U, x, t, T, p, X, LMD, fbuf, F0)
+    lmax = max_abs(LMD)
     F(U, x1, t1, T1, p, X, LMD, fbuf, F1)
     for i in range(n):
         Utmp[i] = U[i] + h * dU[i]
@@ -117,7 +143,7 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     m = krylov_solve(U, x1, t1, T1, F1, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, dU)
     for i in range(n):
         U[i] += dt * dU[i]
-    return norm(F0), m
+    return norm(F0), m, max_abs(U), lmax
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -162,9 +188,13 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     GMRES runs over the inputs ``u`` only, right-preconditioned by the stages' condensed
     Hessians. ``D`` is scratch ``(2, N + 1, NX)``, ``W`` the workspace of :func:`linear.carve`.
 
-    Returns ``(residual, Krylov vectors used)``: ``||H_z||`` for single shooting, and
-    ``sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2)`` for multiple shooting.
+    Returns ``(residual, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|)``: the residual
+    is ``||H_z||`` for single shooting, and ``sqrt(||H_z||^2 + ||state residual||^2 +
+    ||costate residual||^2)`` for multiple shooting. A non-finite ``x`` returns
+    ``(nan, -1, nan, nan)`` and leaves the unknowns untouched.
     """
+    if not all_finite(x):
+        return math.nan, -1, math.nan, math.nan
     T_f = cfg[0]
     alpha = cfg[1]
     h = cfg[2]
@@ -190,6 +220,7 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
         F_store(U, x, t, T, p, X, LMD, ws[0], ws[1], RU.reshape(N * NUC))
         for j in range(NX):
             ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
+    lmax = max_abs(LMD)
     if condense:
         condensation(t, T, U, X, LMD, p, ws, mode, h)
     dx0 = xs[0]
@@ -265,7 +296,7 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
             for j in range(NX):
                 X[i, j] += dt * dX[i, j]
                 LMD[i, j] += dt * dL[i, j]
-    return math.sqrt(res2), m
+    return math.sqrt(res2), m, max_abs(U), lmax
 
 
 @njit(cache=True, fastmath=FASTMATH)
