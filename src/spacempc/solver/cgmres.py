@@ -201,6 +201,9 @@ class CGMRES:
     def init(self, t: float, x, z0=None, solve: bool | None = None) -> None:
         """Initialise ``U`` with the zero-horizon Newton solution copied to all stages.
 
+        Also runs the compiled update once on a copy, so that compiling (first run) or loading
+        the kernels from the cache happens here and not in the first :meth:`update`.
+
         Parameters
         ----------
         t : float
@@ -223,6 +226,7 @@ class CGMRES:
         self.U[:] = np.tile(z, self._N)
         self.dU[:] = 0.0
         self.initialised = True
+        self._warm_up(float(t), x)
         self._t_last, self._x_last = float(t), x.copy()
         if solve is None:
             solve = self.horizon(float(t)) > 0.0
@@ -230,6 +234,16 @@ class CGMRES:
             self.solve(t, x)
         elif self._multiple:
             self._sync(t, x)
+
+    def _warm_up(self, t: float, x: np.ndarray) -> None:
+        """Run the compiled update once on copies, so that numba's compilation (or loading from
+        the disk cache) happens here and the first real ``update`` is as fast as the others."""
+        U, dU, X, LMD = self.U.copy(), self.dU.copy(), self.X.copy(), self.LMD.copy()
+        if self._variant == "fd":
+            self._core.update(t, x, U, dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs)
+        else:
+            self._core.update_linear(t, x, U, dU, X, LMD, self._D, self.p, self._cfg, self._W, self._V, self._Hm,
+                                     self._vecs, self._small, self._xs, self._mode, int(self._multiple))
 
     def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
