@@ -165,3 +165,18 @@ def test_same_structure_different_parameters_keep_their_own_defaults():
     names = a.ocp.param_names
     assert a.p_default[names.index("m")] == 90.0 and b.p_default[names.index("m")] == 150.0
     assert b.p_default[names.index("g1")] == 3.0
+
+
+def test_cache_command_lists_and_clears(tmp_path, monkeypatch, capsys):
+    from spacempc import cli, codegen
+
+    monkeypatch.setenv("SPACEMPC_CACHE_DIR", str(tmp_path))
+    codegen.clear_memory_cache()
+    smp.compile_ocp(rigid_body(name="cache_cmd"))
+    assert cli.main(["cache"]) == 0
+    assert "spacempc_gen_cache_cmd" in capsys.readouterr().out
+    assert cli.main(["cache", "--clear"]) == 0
+    assert codegen.cache_entries() == []
+    (tmp_path / "keep.txt").write_text("not ours")
+    codegen.clear_disk_cache()
+    assert (tmp_path / "keep.txt").exists()

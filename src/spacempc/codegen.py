@@ -50,7 +50,7 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from .ocp import OCP
 
-__all__ = ["compile_ocp", "CompiledProblem", "cache_dir", "clear_memory_cache"]
+__all__ = ["compile_ocp", "CompiledProblem", "cache_dir", "cache_entries", "clear_disk_cache", "clear_memory_cache"]
 
 GENERATOR_VERSION = "1"
 _CORE_DIR = Path(__file__).parent / "solver" / "core"
@@ -394,3 +394,26 @@ def compile_ocp(ocp: OCP, *, verbose: bool = False) -> CompiledProblem:
 def clear_memory_cache() -> None:
     """Forget compiled problems held in this process (the on-disk cache stays)."""
     _MEMO.clear()
+
+
+def cache_entries() -> list[tuple[str, int]]:
+    """Generated packages in :func:`cache_dir`: ``(folder name, size in bytes)``, sorted."""
+    root = cache_dir()
+    if not root.is_dir():
+        return []
+    out = []
+    for d in sorted(root.glob("spacempc_gen_*")):
+        if d.is_dir():
+            out.append((d.name, sum(f.stat().st_size for f in d.rglob("*") if f.is_file())))
+    return out
+
+
+def clear_disk_cache() -> int:
+    """Delete every generated package in :func:`cache_dir` (they are rebuilt on demand).
+    Returns the number of packages removed. Only ``spacempc_gen_*`` folders are touched."""
+    n = 0
+    for name, _ in cache_entries():
+        shutil.rmtree(cache_dir() / name, ignore_errors=True)
+        n += 1
+    clear_memory_cache()
+    return n
