@@ -4,11 +4,12 @@ controller object. :class:`IpoptNMPC` (exact NMPC of the same OCP, CasADi + IPOP
 baseline they are checked against; it is imported on first use so that ``import spacempc``
 does not load CasADi."""
 
-from .cgmres import CGMRES, UpdateStats
+from .base import NMPCController, UpdateStats
+from .cgmres import CGMRES
 from .gmres import gmres
 from .init import InitialisationError, zero_horizon_newton
 
-__all__ = ["CGMRES", "IpoptNMPC", "UpdateStats", "gmres", "zero_horizon_newton", "InitialisationError"]
+__all__ = ["NMPCController", "CGMRES", "IpoptNMPC", "UpdateStats", "gmres", "zero_horizon_newton", "InitialisationError"]
 
 
 def __getattr__(name):

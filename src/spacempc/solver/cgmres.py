@@ -3,60 +3,18 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..codegen import CompiledProblem, compile_ocp
 from ..horizon import Horizon
-from ..ocp import OCP
 from ..settings import SolverSettings
+from .base import STATUS_FAILED, STATUS_OK, NMPCController, UpdateStats
 from .init import zero_horizon_newton
 
 __all__ = ["CGMRES", "UpdateStats"]
 
-STATUS_OK = "ok"
-STATUS_DEGRADED = "degraded"
-STATUS_FAILED = "failed"
 
-
-@dataclass
-class UpdateStats:
-    """What the last update did.
-
-    Attributes
-    ----------
-    residual : float
-        ``||F(U(t), x(t), t)||``, the optimality residual of the solution held at ``t``.
-    iterations : int
-        GMRES iterations (Krylov vectors) used.
-    update_time_s : float
-        Wall time of the public ``update`` call, s.
-    status : str
-        ``"ok"``, ``"degraded"`` or ``"failed"``.
-    solution_max : float
-        ``max |U|`` of the advanced solution (``inf`` if any entry is not finite).
-    costate_max : float
-        ``max |lmd|`` along the prediction at ``t`` (``inf`` if any is not finite).
-    """
-
-    residual: float = float("nan")
-    iterations: int = 0
-    update_time_s: float = 0.0
-    status: str = STATUS_OK
-    solution_max: float = float("nan")
-    costate_max: float = float("nan")
-
-
-def _as_problem(problem) -> CompiledProblem:
-    if isinstance(problem, CompiledProblem):
-        return problem
-    if isinstance(problem, OCP):
-        return compile_ocp(problem)
-    raise TypeError(f"expected an OCP or a CompiledProblem, got {type(problem).__name__}")
-
-
-class CGMRES:
+class CGMRES(NMPCController):
     """Continuation/GMRES NMPC (Ohtsuka 2004), single or multiple shooting, FD or exact.
 
     Parameters
@@ -102,40 +60,15 @@ class CGMRES:
     """
 
     def __init__(self, problem, horizon: Horizon, settings: SolverSettings | None = None, params: dict | None = None):
-        self.problem = _as_problem(problem)
-        if not isinstance(horizon, Horizon):
-            raise TypeError(f"horizon: expected a spacempc.Horizon, got {type(horizon).__name__}")
-        settings = SolverSettings() if settings is None else settings
-        if not isinstance(settings, SolverSettings):
-            raise TypeError(f"settings: expected a spacempc.SolverSettings, got {type(settings).__name__}")
-        self.horizon = horizon
-        self.settings = settings
-        self.p = self.problem.params(params or {})
-        ocp = self.problem.ocp
-        self.nx, self.nu, self.nuc = ocp.nx, ocp.nu, ocp.nuc
-        self.state_names, self.input_names = ocp.state_names, ocp.input_names
-        self.input_lower, self.input_upper = ocp.input_lower, ocp.input_upper
-        self._core = self.problem.core("cgmres")
+        super().__init__(problem, horizon, settings, params)
+        settings = self.settings
         self._linear = self.problem.core("linear")
         self._multiple = settings.shooting == "multiple"
         self._mode = 0 if settings.derivatives == "exact" else 1
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
-        self._cfg = np.array(
-            [horizon.T_f, horizon.alpha, settings.h, settings.zeta_value, settings.dt, settings.breakdown_tol]
-        )
-        self.stats = UpdateStats()
-        self.initialised = False
         self._allocate(settings.N, settings.kmax)
 
     # ------------------------------------------------------------------ sizes
-    @property
-    def dt(self) -> float:
-        return self.settings.dt
-
-    @property
-    def N(self) -> int:
-        return self._N
-
     @property
     def kmax(self) -> int:
         return self._kmax
@@ -146,15 +79,12 @@ class CGMRES:
         self._N, self._kmax = N, kmax
         self.U = np.zeros(n) if U is None else U
         self.dU = np.zeros(n) if dU is None else dU
-        self._X = np.zeros((N + 1, self.nx))  # scratch of the single-shooting sweeps
-        self._LMD = np.zeros((N + 1, self.nx))
+        self._allocate_views(N)  # scratch of the single-shooting sweeps
         self.X = np.zeros((N + 1, self.nx))  # multiple shooting: independent states, costates
         self.LMD = np.zeros((N + 1, self.nx))
         self._V = np.zeros((kmax + 1, nk))
         self._Hm = np.zeros((kmax + 1, kmax))
-        self._vecs = np.zeros((5, n))
         self._small = np.zeros((4, kmax + 1))
-        self._xs = np.zeros((3, self.nx))
         self._D = np.zeros((2, N + 1, self.nx))
         self._W = np.zeros(0)
         if self._variant == "linear":
@@ -192,12 +122,6 @@ class CGMRES:
         self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self.p, self._cfg, self._xs[2], self._vecs[0])
 
     # ------------------------------------------------------------------ solving
-    def _check_x(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise ValueError(f"x: expected shape ({self.nx},) ({', '.join(self.state_names)}), got {x.shape}")
-        return x
-
     def init(self, t: float, x, z0=None, solve: bool | None = None) -> None:
         """Initialise ``U`` with the zero-horizon Newton solution copied to all stages.
 
@@ -217,9 +141,7 @@ class CGMRES:
             Also converge the full-horizon problem at ``(t, x)`` by Newton–GMRES. Default: only
             when the horizon is not zero at ``t`` (fixed horizon).
         """
-        x = self._check_x(x)
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"x: expected finite values, got {x}")
+        x = self._check_x(x, finite=True)
         z, _, _ = zero_horizon_newton(
             self.problem, float(t), x, self.p, z0, self.settings.newton_tol, self.settings.newton_maxiter
         )
@@ -406,27 +328,15 @@ class CGMRES:
         return u
 
     # ------------------------------------------------------------------ views
-    def residual(self, t: float, x) -> float:
-        """``||F(U, x, t)||`` of the current solution for the state ``x`` at ``t``."""
-        x = self._check_x(x)
-        return float(self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._vecs, self._xs))
-
-    @property
-    def stages(self) -> np.ndarray:
-        """Current solution as ``(N, nuc)``: each row ``(u, v, mu)`` (a view)."""
-        return self.U.reshape(self._N, self.nuc)
-
     def predicted_states(self, t: float, x) -> np.ndarray:
         """States along the horizon, ``(N + 1, nx)``: predicted from ``U`` (single shooting) or
         the solver's own state unknowns (multiple shooting)."""
         if self._multiple:
             return self.X.copy()
-        self.residual(t, x)
-        return self._X.copy()
+        return super().predicted_states(t, x)
 
     def predicted_costates(self, t: float, x) -> np.ndarray:
         """Costates ``lmd_0..lmd_N``, ``(N + 1, nx)`` (see :meth:`predicted_states`)."""
         if self._multiple:
             return self.LMD.copy()
-        self.residual(t, x)
-        return self._LMD.copy()
+        return super().predicted_costates(t, x)

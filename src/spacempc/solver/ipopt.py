@@ -67,7 +67,7 @@ import sympy as sp
 
 from ..horizon import Horizon
 from ..settings import SolverSettings
-from .cgmres import STATUS_DEGRADED, STATUS_FAILED, STATUS_OK, UpdateStats, _as_problem
+from .base import STATUS_DEGRADED, STATUS_FAILED, STATUS_OK, NMPCController
 from .init import default_guess
 
 __all__ = ["IpoptNMPC", "sympy_to_casadi"]
@@ -215,7 +215,7 @@ _DEFAULT_IPOPT = {
 }
 
 
-class IpoptNMPC:
+class IpoptNMPC(NMPCController):
     """Exact NMPC: the discretised OCP of C/GMRES solved to convergence by IPOPT every sample.
 
     Parameters
@@ -259,53 +259,21 @@ class IpoptNMPC:
 
     def __init__(self, problem, horizon: Horizon, settings: SolverSettings | None = None, params: dict | None = None,
                  ipopt_options: dict | None = None, zero_horizon_tol: float = 1e-9):
-        self.problem = _as_problem(problem)
-        if not isinstance(horizon, Horizon):
-            raise TypeError(f"horizon: expected a spacempc.Horizon, got {type(horizon).__name__}")
-        settings = SolverSettings() if settings is None else settings
-        if not isinstance(settings, SolverSettings):
-            raise TypeError(f"settings: expected a spacempc.SolverSettings, got {type(settings).__name__}")
         if ipopt_options is not None and not isinstance(ipopt_options, dict):
             raise TypeError(f"ipopt_options: expected a dict, got {type(ipopt_options).__name__}")
-        self.horizon = horizon
-        self.settings = settings
+        super().__init__(problem, horizon, settings, params)
         self.zero_horizon_tol = float(zero_horizon_tol)
-        self.p = self.problem.params(params or {})
-        ocp = self.problem.ocp
-        self.nx, self.nu, self.nv, self.nc, self.nuc = ocp.nx, ocp.nu, ocp.nv, ocp.nc, ocp.nuc
         self.nz = self.nu + self.nv
-        self.state_names, self.input_names = ocp.state_names, ocp.input_names
-        self.input_lower, self.input_upper = ocp.input_lower, ocp.input_upper
-        self._N = settings.N
         user = {(k[6:] if str(k).startswith("ipopt.") else k): v for k, v in (ipopt_options or {}).items()}
         self.ipopt_options = {**_DEFAULT_IPOPT, **user}
-        self._core = self.problem.core("cgmres")
-        self._cfg = np.array(
-            [horizon.T_f, horizon.alpha, settings.h, settings.zeta_value, settings.dt, settings.breakdown_tol]
-        )
-        n = self._N * self.nuc
-        self.U = np.zeros(n)
-        self._X = np.zeros((self._N + 1, self.nx))
-        self._LMD = np.zeros((self._N + 1, self.nx))
-        self._vecs = np.zeros((5, n))
-        self._xs = np.zeros((3, self.nx))
-        self.stats = UpdateStats()
+        self.U = np.zeros(self._N * self.nuc)
         #: CasADi/IPOPT statistics of the last update (``return_status``, ``iter_count``, timings).
         self.ipopt_stats: dict = {}
-        self.initialised = False
         tic = time.perf_counter()
         self._build()
         self.build_time_s = time.perf_counter() - tic
 
     # ------------------------------------------------------------------ NLP construction
-    @property
-    def dt(self) -> float:
-        return self.settings.dt
-
-    @property
-    def N(self) -> int:
-        return self._N
-
     def _stage_functions(self):
         ocp = self.problem.ocp
         nx, nz, nc = self.nx, self.nz, self.nc
@@ -372,14 +340,6 @@ class IpoptNMPC:
         self._lam_x = np.zeros(self._nw)
 
     # ------------------------------------------------------------------ helpers
-    def _check_x(self, x) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise ValueError(f"x: expected shape ({self.nx},) ({', '.join(self.state_names)}), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"x: expected finite values, got {x}")
-        return x
-
     def _is_zero_horizon(self, T: float) -> bool:
         return T <= self.zero_horizon_tol * self.horizon.T_f
 
@@ -444,7 +404,7 @@ class IpoptNMPC:
             Also solve the full-horizon problem at ``(t, x)`` (default True).
         """
         t = float(t)
-        x = self._check_x(x)
+        x = self._check_x(x, finite=True)
         if z0 is None:
             z0 = default_guess(self.problem, t, x, self.p)
         z0 = np.asarray(z0, dtype=float)
@@ -463,7 +423,7 @@ class IpoptNMPC:
         """Solve the OCP at ``(t, x)`` from the current solution; returns ``||F||`` (no stats)."""
         if not self.initialised:
             raise RuntimeError("solve: call init(t, x) first")
-        x = self._check_x(x)
+        x = self._check_x(x, finite=True)
         self._solve(float(t), x)
         return self.residual(t, x)
 
@@ -482,7 +442,7 @@ class IpoptNMPC:
         if not self.initialised:
             raise RuntimeError("update: call init(t, x) first")
         t = float(t)
-        x = self._check_x(x)
+        x = self._check_x(x, finite=True)
         U_prev = self.U.copy()
         st = self._solve(t, x)
         res = self.residual(t, x)
@@ -502,16 +462,6 @@ class IpoptNMPC:
         return u
 
     # ------------------------------------------------------------------ views
-    def residual(self, t: float, x) -> float:
-        """``||F(U, x, t)||`` (C/GMRES's optimality function) of the current stages at ``(t, x)``."""
-        x = self._check_x(x)
-        return float(self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._vecs, self._xs))
-
-    @property
-    def stages(self) -> np.ndarray:
-        """Current solution as ``(N, nuc)``: rows ``(u_i, v_i, mu_i)``, ``mu`` in C/GMRES's convention (a view)."""
-        return self.U.reshape(self._N, self.nuc)
-
     @property
     def multiplier_costates(self) -> np.ndarray:
         """Costates ``lmd_1..lmd_N`` read from IPOPT's dynamics multipliers (``-lam_dyn``), ``(N, nx)``.
@@ -522,13 +472,3 @@ class IpoptNMPC:
         costate recursion), which checks the multiplier mapping of the module notes.
         """
         return -self._lam_g[self._gd]
-
-    def predicted_states(self, t: float, x) -> np.ndarray:
-        """States predicted along the horizon by the current solution, ``(N + 1, nx)``."""
-        self.residual(t, x)
-        return self._X.copy()
-
-    def predicted_costates(self, t: float, x) -> np.ndarray:
-        """Costates ``lmd_0..lmd_N`` of the current solution, ``(N + 1, nx)``."""
-        self.residual(t, x)
-        return self._LMD.copy()
