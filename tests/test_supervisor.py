@@ -225,3 +225,30 @@ def test_cgmres_exploding_residual_in_closed_loop_is_caught():
     assert r.meta["completed"] and np.all(np.isfinite(r.x)) and np.all(np.isfinite(r.u_mpc))
     assert np.mean(r.status == "ok") < 0.5  # (the zero-horizon start can be exact: ||F|| = 0)
     assert r.metrics(b.task)["clean"] is False
+
+
+def test_spurious_branch_is_detected_and_recovered():
+    """A solution sitting at a maximum in its dummy inputs (negative multipliers) has a small
+    ||F|| but a negative d2H/dv2: CGMRES reports it and the supervisor re-initialises."""
+    import spacempc as smp
+    from spacempc.models import rigid_body
+    from spacempc.solver.supervisor import Supervisor
+
+    ocp = rigid_body()
+    ctrl = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=20))
+    x = np.array([5.0, 0.2])
+    ctrl.init(1.0, x)
+    ctrl.update(1.0, x)
+    assert ctrl.stats.dummy_curvature_min > 0
+    Z = ctrl.stages
+    iv = ocp.nu + np.arange(ocp.nv)
+    Z[:, iv] *= -1.0  # reflect dummies and multipliers: still C = 0, H_v = 0, but a maximum
+    Z[:, iv + ocp.nv] *= -1.0
+    ctrl.update(1.01, x)
+    assert ctrl.stats.dummy_curvature_min < 0
+    sup = Supervisor(ctrl, curvature_patience=3)
+    statuses = [sup.update(1.02 + 0.01 * k, x) is not None and sup.stats.status for k in range(3)]
+    assert statuses[:2] == ["ok", "ok"]  # a brief negative curvature is tolerated
+    assert statuses[2] == "degraded" and sup.stats.reinitialised
+    assert ctrl.stats.dummy_curvature_min > 0
+    assert any("spurious" in reason for _, _, reason in sup.events)

@@ -24,6 +24,7 @@ Kernels (all arrays float64, ``u`` is one stage ``(u, v, mu)`` of length ``nuc``
 ``hxx, hxu, huu(t, x, u, lmd, p, out)``     second derivatives of ``H``
 ``phixx(t, x, p, out)``, ``phixt``         ``phi_xx`` (nx, nx) and ``phi_xt`` (nx,)
 ``ft(t, x, u, p, out)``, ``hxt, hut``       explicit time derivatives (for ``F_t``)
+``hvv(t, x, u, lmd, p, out)``              ``d2H/dv_i^2`` of each dummy input (< 0: a maximum)
 ``f_dir(t, x, u, p, dt, dx, dz, out)``      ``f_x dx + f_z dz + f_t dt``
 ``hxhu_dir(t, x, u, lmd, p, dt, dx, dz,     directional derivatives of ``H_x`` and ``H_z``
 dl, hx, hu)``                               along ``(dt, dx, dz, dl)``
@@ -212,6 +213,8 @@ def _derive(ocp: OCP) -> _Derived:
     kernel("ft(t, x, u, p, out)", [("out", _vec(ft))])
     kernel("hxt(t, x, u, lmd, p, out)", [("out", _vec(hxt))])
     kernel("hut(t, x, u, lmd, p, out)", [("out", _vec(hut))])
+    iv = [ocp.nu + i for i in range(ocp.nv)]
+    kernel("hvv(t, x, u, lmd, p, out)", [("out", _vec([huu[i, i] for i in iv] or [sp.Integer(0)]))])
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [("out", _vec(f_dir))])
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [("hx", _vec(hx_dir)), ("hu", _vec(hu_dir))])
     kernel("phix_dir(t, x, p, dt, dx, out)", [("out", _vec(phix_dir))])
@@ -221,17 +224,32 @@ def _derive(ocp: OCP) -> _Derived:
     return _Derived(src, time.perf_counter() - t0)
 
 
-def _core_digest() -> str:
-    h = hashlib.sha256(GENERATOR_VERSION.encode())
+def _read_sources() -> tuple[dict[str, bytes], str]:
+    """The solver core's sources and the digest of everything that shapes a generated package.
+
+    Read once per process, at import, so that the package a process writes always matches the
+    generator it runs, even if the files on disk change meanwhile.
+    """
     here = Path(__file__).parent
-    for p in [Path(__file__), here / "_jit.py", here / "solver" / "gmres.py", *sorted(_CORE_DIR.glob("*.py"))]:
-        h.update(p.name.encode())
+    core = {p.name: p.read_bytes() for p in sorted(_CORE_DIR.glob("*.py")) if p.name != "__init__.py"}
+    h = hashlib.sha256(GENERATOR_VERSION.encode())
+    for p in [Path(__file__), here / "_jit.py", here / "solver" / "gmres.py"]:
         h.update(p.read_bytes())
+    for name, src in core.items():
+        h.update(name.encode())
+        h.update(src)
     import numba
 
     h.update(numba.__version__.encode())
     h.update(sys.version.encode())
-    return h.hexdigest()[:12]
+    return core, h.hexdigest()[:12]
+
+
+_CORE_SOURCES, _CORE_DIGEST = _read_sources()
+
+
+def _core_digest() -> str:
+    return _CORE_DIGEST
 
 
 def _package_name(ocp: OCP) -> str:
@@ -246,9 +264,8 @@ def _write_package(target: Path, source: str) -> None:
     try:
         (tmp / "__init__.py").write_text('"""Generated problem package (spacempc)."""\n')
         (tmp / "problem.py").write_text(source)
-        for p in sorted(_CORE_DIR.glob("*.py")):
-            if p.name != "__init__.py":
-                shutil.copyfile(p, tmp / p.name)
+        for name, src in _CORE_SOURCES.items():
+            (tmp / name).write_bytes(src)
         try:
             os.rename(tmp, target)
         except OSError:

@@ -378,6 +378,10 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("check_costates", "bool", True, doc="also check the costates every update"),
         _Field("reinit", "bool", True,
                doc="re-initialise (zero-horizon Newton) at the current state after a failure"),
+        _Field("check_curvature", "bool", True,
+               doc="a stage stuck at a maximum in a dummy input (spurious branch) is a failure"),
+        _Field("curvature_patience", "int", 20, lo=1, hi=10**9,
+               doc="consecutive updates of negative dummy curvature before that counts"),
     ),
     "faults": (
         _Field("stuck", "str", "none", choices=("none", "off", "on"),
@@ -542,6 +546,8 @@ class SupervisorSpec:
     hold_max_samples: int
     check_costates: bool
     reinit: bool
+    check_curvature: bool
+    curvature_patience: int
 
 
 @dataclass(frozen=True)
@@ -1334,7 +1340,8 @@ def build_supervisor(scenario: Scenario, controller):
 
     return Supervisor(controller, policy=v.policy, residual_limit=v.residual_limit,
                       value_limit=v.value_limit, hold_max_samples=v.hold_max_samples,
-                      check_costates=v.check_costates, reinit=v.reinit)
+                      check_costates=v.check_costates, reinit=v.reinit,
+                      check_curvature=v.check_curvature, curvature_patience=v.curvature_patience)
 
 
 def build_faults(scenario: Scenario) -> list:

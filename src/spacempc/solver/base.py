@@ -40,6 +40,11 @@ class UpdateStats:
         ``nan`` when the controller does not report it).
     costate_max : float
         ``max |lmd|`` along the prediction (same conventions).
+    dummy_curvature_min : float
+        ``min d2H/dv^2`` over the stages and dummy inputs of the solution held at ``t``. Negative
+        means some stage sits at a *maximum* in a dummy input: a spurious stationary point of the
+        dummy-input form (with the paper's cost, a negative box multiplier). ``nan`` when the
+        controller does not report it, ``inf`` without dummies.
     """
 
     residual: float = float("nan")
@@ -48,6 +53,7 @@ class UpdateStats:
     status: str = STATUS_OK
     solution_max: float = float("nan")
     costate_max: float = float("nan")
+    dummy_curvature_min: float = float("nan")
 
 
 def as_problem(problem) -> CompiledProblem:

@@ -124,7 +124,17 @@ class Supervisor:
         With ``policy="hold"``, consecutive failed updates during which the last good input is
         held before switching to zero.
     check_costates : bool, default True
-        Also check the costates (one extra residual evaluation per update for CGMRES).
+        Also check the costates (free for controllers that report ``stats.costate_max``, like
+        CGMRES; one extra residual evaluation per update otherwise).
+    check_curvature : bool, default True
+        Treat a ``stats.dummy_curvature_min`` that stays negative for ``curvature_patience``
+        consecutive updates as a failure, so the controller is re-initialised. A negative value
+        means some stage sits at a *maximum* in a dummy input: a spurious stationary point of
+        the dummy-input form, which the continuation can follow with a small ``||F||`` (seen
+        with fast cruise-speed costs, where the thrusters then push the wrong way). Brief
+        negative values while a bound activates are transients and are not counted.
+    curvature_patience : int, default 20
+        Consecutive updates with negative curvature before it counts as a failure.
     reinit : bool, default True
         Try to re-initialise the controller at the current ``(t, x)`` after a failure.
     reinit_solve : bool, optional
@@ -150,7 +160,8 @@ class Supervisor:
     def __init__(self, controller, policy: str = "off", residual_limit: float = 1e6,
                  value_limit: float = 1e9, residual_warn: float | None = None,
                  hold_max_samples: int = 100, check_costates: bool = True, reinit: bool = True,
-                 reinit_solve: bool | None = None):
+                 reinit_solve: bool | None = None, check_curvature: bool = True,
+                 curvature_patience: int = 20):
         for attr in ("init", "update"):
             if not callable(getattr(controller, attr, None)):
                 raise TypeError(f"Supervisor.controller: expected a controller with init() and update(), "
@@ -170,7 +181,7 @@ class Supervisor:
         if isinstance(hold_max_samples, bool) or not isinstance(hold_max_samples, (int, np.integer)) \
                 or hold_max_samples < 0:
             raise ValueError(f"Supervisor.hold_max_samples: expected an integer >= 0, got {hold_max_samples!r}")
-        for name, v in (("check_costates", check_costates), ("reinit", reinit)):
+        for name, v in (("check_costates", check_costates), ("reinit", reinit), ("check_curvature", check_curvature)):
             if not isinstance(v, (bool, np.bool_)):
                 raise TypeError(f"Supervisor.{name}: expected a bool, got {v!r}")
         if reinit_solve is not None and not isinstance(reinit_solve, (bool, np.bool_)):
@@ -179,6 +190,12 @@ class Supervisor:
         self.policy = policy
         self.hold_max_samples = int(hold_max_samples)
         self.check_costates = bool(check_costates)
+        self.check_curvature = bool(check_curvature)
+        if isinstance(curvature_patience, bool) or not isinstance(curvature_patience, (int, np.integer)) \
+                or curvature_patience < 1:
+            raise ValueError(f"Supervisor.curvature_patience: expected an integer >= 1, got {curvature_patience!r}")
+        self.curvature_patience = int(curvature_patience)
+        self._neg_curvature_run = 0
         self.reinit = bool(reinit)
         self.reinit_solve = reinit_solve
         self._init_takes_solve = self._accepts(controller.init, "solve")
@@ -315,6 +332,13 @@ class Supervisor:
                 return None, f"residual ||F|| is {res}"
             if res > self.residual_limit:
                 return None, f"residual ||F|| = {res:.3g} > residual_limit {self.residual_limit:g}"
+        if self.check_curvature:
+            cmin = float(self._stat(inner, "dummy_curvature_min", float("nan")))
+            self._neg_curvature_run = self._neg_curvature_run + 1 if cmin < 0.0 else 0
+            if self._neg_curvature_run >= self.curvature_patience:
+                self._neg_curvature_run = 0
+                return None, (f"spurious stationary point: a stage has sat at a maximum in a dummy input for "
+                              f"{self.curvature_patience} updates (min d2H/dv2 = {cmin:.3g} < 0)")
         if str(self._stat(inner, "status", "ok")) == "failed":
             return None, "the controller reported status 'failed'"
         if self.check_costates and not fast and callable(getattr(ctrl, "predicted_costates", None)):
