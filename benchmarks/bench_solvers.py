@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark C/GMRES (N, kmax, single/multiple shooting, FD/exact derivatives) against IPOPT.
 
-A thin wrapper around :func:`spacempc.bench.run_benchmark` (also ``spacempc bench``): runs the
+A thin wrapper around :func:`spacempc.studies.bench.run_benchmark` (also ``spacempc bench``): runs the
 grid in this process, prints the Markdown report and, with ``--out``, writes ``bench.csv``,
 ``bench.md``, ``update_time_vs_N.png`` and ``startup.csv``.
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from spacempc.bench import add_arguments, main_from_args
+from spacempc.studies.bench import add_arguments, main_from_args
 
 
 def main(argv=None) -> int:

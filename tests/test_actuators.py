@@ -1,9 +1,9 @@
-"""Tests of spacempc.actuators: eq. 4-5 ON-OFF deadband, Ideal, base-class validation."""
+"""Tests of spacempc.sim.actuators: eq. 4-5 ON-OFF deadband, Ideal, base-class validation."""
 
 import numpy as np
 import pytest
 
-from spacempc.actuators import Actuator, Ideal, OnOffDeadband
+from spacempc.sim.actuators import Actuator, Ideal, OnOffDeadband
 
 
 def test_deadband_thresholds_are_inclusive():

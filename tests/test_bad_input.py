@@ -11,9 +11,9 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from spacempc import campaign as cp
+from spacempc.studies import campaign as cp
 from spacempc import cli
-from spacempc import faults as fl
+from spacempc.sim import faults as fl
 from spacempc import scenario as sc
 from spacempc.scenario import ScenarioError
 from spacempc.solver.supervisor import Supervisor

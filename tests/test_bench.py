@@ -1,4 +1,4 @@
-"""Benchmark library (spacempc.bench), its save(), `spacempc bench` and benchmarks/bench_solvers.py.
+"""Benchmark library (spacempc.studies.bench), its save(), `spacempc bench` and benchmarks/bench_solvers.py.
 
 Tiny grids only: the timings themselves are reported by the full benchmark, never asserted.
 """
@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spacempc import bench, cli
+from spacempc import cli
+from spacempc.studies import bench
 from spacempc import scenario as sc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,7 +135,7 @@ def test_bad_scenario_fails_before_running():
 
 
 def test_numerics_do_not_import_matplotlib():
-    code = ("import sys, spacempc.bench; "
+    code = ("import sys, spacempc.studies.bench; "
             "assert 'matplotlib' not in sys.modules and 'pandas' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -3,10 +3,10 @@
 import numpy as np
 
 import spacempc as smp
-from spacempc.actuators import Ideal
+from spacempc.sim.actuators import Ideal
 from spacempc.models import rigid_body
-from spacempc.plant import RK4Plant
-from spacempc.simulate import simulate
+from spacempc.sim.plant import RK4Plant
+from spacempc.sim.simulate import simulate
 
 
 def test_inputs_stay_in_their_boxes_and_constraints_hold():

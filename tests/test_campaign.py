@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spacempc import campaign as cp
+from spacempc.studies import campaign as cp
 from spacempc import cli
 from spacempc.scenario import OutputError
 
@@ -192,7 +192,7 @@ def test_process_pool_gives_the_same_rows(tiny, tmp_path):
 
 
 def test_dask_local_cluster_gives_the_same_rows(tiny, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
     cp.run_campaign(tiny, tmp_path / "local", runs=4, workers=1, progress=False, figures=False)
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1",
                                   protocol="tcp", dashboard_address=None) as cluster:

@@ -23,7 +23,7 @@ def run_main(capsys, *argv):
 def _solver_available() -> bool:
     try:
         import spacempc.plotting  # noqa: F401
-        import spacempc.simulate  # noqa: F401
+        import spacempc.sim.simulate  # noqa: F401
         import spacempc.solver  # noqa: F401
     except ImportError:
         return False

@@ -8,7 +8,7 @@ import pytest
 
 from spacempc import cli
 from spacempc import scenario as sc
-from spacempc.compare import COLUMNS, VARIANTS, best_variant, compare
+from spacempc.studies.compare import COLUMNS, VARIANTS, best_variant, compare
 
 FEW = ["paper", "pwpf", "signed_pwpf"]
 

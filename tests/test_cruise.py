@@ -8,7 +8,7 @@ import pytest
 import sympy as sp
 
 from spacempc import scenario as sc
-from spacempc.compare import VARIANTS, _overrides_for, compare
+from spacempc.studies.compare import VARIANTS, _overrides_for, compare
 from spacempc.models import flexible_chain, rigid_body
 
 

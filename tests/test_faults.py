@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spacempc import faults as fl
+from spacempc.sim import faults as fl
 from spacempc import scenario as sc
-from spacempc.plant import RK4Plant
+from spacempc.sim.plant import RK4Plant
 
 
 def _profile(seg=4, nu=2, start=1.0):

@@ -4,18 +4,19 @@ and it runs as a controller in the closed-loop simulator."""
 
 import math
 
+import casadi  # noqa: F401 - a dependency: fail loudly if it is missing
+
 import numpy as np
 import pytest
 import sympy as sp
 
 import spacempc as smp
-from spacempc.actuators import OnOffDeadband
-from spacempc.plant import RK4Plant
-from spacempc.simulate import simulate
+from spacempc.sim.actuators import OnOffDeadband
+from spacempc.sim.plant import RK4Plant
+from spacempc.sim.simulate import simulate
 from spacempc.solver.init import zero_horizon_newton
 from spacempc.solver.ipopt import IpoptNMPC, sympy_to_casadi
 
-casadi = pytest.importorskip("casadi")
 
 N = 50
 

@@ -2,7 +2,6 @@
 same Euler-discretised problem."""
 
 import numpy as np
-import pytest
 
 import spacempc as smp
 

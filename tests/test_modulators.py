@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from spacempc.actuators import (G0_M_PER_S2, PWM, PWPF, OnOffDeadband, Schmitt, propellant_kg,
+from spacempc.sim.actuators import (G0_M_PER_S2, PWM, PWPF, OnOffDeadband, Schmitt, propellant_kg,
                                 pwpf_duty_cycle)
-from spacempc.result import Result
+from spacempc.sim.result import Result
 
 
 def _drive(act, commands, dt=0.01):

@@ -1,7 +1,6 @@
 """The paper's two scenarios, end to end through the scenario files (SPEC §6)."""
 
 import numpy as np
-import pytest
 
 from spacempc import scenario as S
 

@@ -1,11 +1,11 @@
-"""Tests of spacempc.plant.RK4Plant against analytic solutions, with fake compiled problems."""
+"""Tests of spacempc.sim.plant.RK4Plant against analytic solutions, with fake compiled problems."""
 
 import numpy as np
 import numba
 import pytest
 from scipy.linalg import expm
 
-from spacempc.plant import RK4Plant, rk4_step
+from spacempc.sim.plant import RK4Plant, rk4_step
 
 
 @numba.njit

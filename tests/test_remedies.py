@@ -5,7 +5,7 @@ import pytest
 import sympy as sp
 
 from spacempc import scenario as sc
-from spacempc.actuators import SignedToPair
+from spacempc.sim.actuators import SignedToPair
 from spacempc.models import flexible_chain, rigid_body
 
 

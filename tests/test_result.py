@@ -1,4 +1,4 @@
-"""Tests of spacempc.result: metrics on hand-made trajectories, CSV layout, atomic save, plots."""
+"""Tests of spacempc.sim.result: metrics on hand-made trajectories, CSV layout, atomic save, plots."""
 
 import json
 import math
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from spacempc.result import Result, Task, to_jsonable
+from spacempc.sim.result import Result, Task, to_jsonable
 
 
 def make_result(x, u_profile, dt=1.0, x_final=None, residual=None, update_time_s=None,
@@ -254,7 +254,7 @@ def test_plotting_never_imports_pyplot(tmp_path):
 
     code = (
         "import sys, numpy as np\n"
-        "from spacempc.result import Result\n"
+        "from spacempc.sim.result import Result\n"
         "r = Result(t=[0.0, 1.0], x=np.zeros((2, 2)), u_mpc=np.zeros((2, 2)), u=np.zeros((2, 2)),\n"
         "           u_profile=np.zeros((2, 2)), residual=[1.0, 0.5], iterations=[1, 1],\n"
         "           update_time_s=[0.0, 0.0], state_names=None, input_names=None,\n"

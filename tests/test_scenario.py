@@ -452,7 +452,6 @@ def test_fuzz_set(items, name):
 
 @pytest.mark.parametrize("name", BUILTINS)
 def test_build(name):
-    pytest.importorskip("spacempc.solver")
     s = sc.load(name)
     b = sc.build(s)
     nx = s.kind.nx
@@ -465,7 +464,6 @@ def test_build(name):
 
 
 def test_build_settings_and_horizon():
-    pytest.importorskip("spacempc.settings")
     s = sc.load("direct", ["solver.N=20", "solver.kmax=3", "horizon.alpha_per_s=0"])
     st_ = sc.build_settings(s)
     assert (st_.N, st_.kmax, st_.dt, st_.zeta_value) == (20, 3, 0.01, 100.0)
@@ -474,15 +472,13 @@ def test_build_settings_and_horizon():
 
 
 def test_ideal_actuator():
-    pytest.importorskip("spacempc.actuators")
-    from spacempc import actuators
+    from spacempc.sim import actuators
 
     assert isinstance(sc.build_actuator(sc.load("direct", ["actuator.kind=ideal"])), actuators.Ideal)
     assert isinstance(sc.build_actuator(sc.load("direct")), actuators.OnOffDeadband)
 
 
 def test_unimplemented_shooting_is_a_scenario_error():
-    pytest.importorskip("spacempc.solver")
     s = sc.load("direct", ["solver.shooting=multiple"])
     try:
         sc.build(s)
@@ -492,7 +488,6 @@ def test_unimplemented_shooting_is_a_scenario_error():
 
 
 def test_run_scenario_short():
-    pytest.importorskip("spacempc.simulate")
     r = sc.run_scenario("direct", ["simulation.duration_s=0.2"])
     assert r.x.shape == (20, 2)
     m = r.metrics(sc.build_task(sc.load("direct")))

@@ -1,4 +1,4 @@
-"""Tests of spacempc.simulate with fake controllers and plants (no dependency on the solver),
+"""Tests of spacempc.sim.simulate with fake controllers and plants (no dependency on the solver),
 plus one closed loop with the real rigid model and C/GMRES."""
 
 from types import SimpleNamespace
@@ -7,9 +7,9 @@ import numba
 import numpy as np
 import pytest
 
-from spacempc.actuators import Actuator, Ideal, OnOffDeadband
-from spacempc.plant import RK4Plant
-from spacempc.simulate import simulate
+from spacempc.sim.actuators import Actuator, Ideal, OnOffDeadband
+from spacempc.sim.plant import RK4Plant
+from spacempc.sim.simulate import simulate
 
 
 @numba.njit
@@ -160,15 +160,12 @@ def test_bad_arguments(kwargs, name):
 
 
 def test_real_rigid_model_closed_loop(tmp_path):
-    smp = pytest.importorskip("spacempc")
-    try:
-        from spacempc.codegen import compile_ocp
-        from spacempc.models import rigid_body
-        from spacempc.solver import CGMRES
-        from spacempc.horizon import Horizon
-        from spacempc.settings import SolverSettings
-    except ImportError as e:  # the lead's modules not there yet
-        pytest.skip(f"solver stack not available: {e}")
+    from spacempc.codegen import compile_ocp
+    from spacempc.horizon import Horizon
+    from spacempc.models import rigid_body
+    from spacempc.settings import SolverSettings
+    from spacempc.solver import CGMRES
+
     problem = compile_ocp(rigid_body())
     ctrl = CGMRES(problem, Horizon(3.0, 1.0), SolverSettings(dt=0.01, N=50, kmax=5))
     plant = RK4Plant(rigid_body())  # an OCP is compiled by the plant itself

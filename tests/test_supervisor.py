@@ -8,9 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from spacempc import faults as fl
+from spacempc.sim import faults as fl
 from spacempc import scenario as sc
-from spacempc.simulate import simulate
+from spacempc.sim.simulate import simulate
 from spacempc.solver.supervisor import Supervisor
 
 
@@ -143,7 +143,7 @@ def test_each_failure_is_detected_and_recovered(what):
     assert sup.stats.reason
     u3 = sup.update(0.02, np.zeros(2))  # re-initialised, next update healthy
     assert sup.stats.status == "degraded" and np.all(np.isfinite(u3)) and u3[0] == 4.0
-    u4 = sup.update(0.03, np.zeros(2))
+    sup.update(0.03, np.zeros(2))
     assert sup.stats.status == "ok"
     assert ctrl.inits >= 2
     assert sup.stats.counts["failed"] == 1 and sup.stats.counts["degraded"] == 1

@@ -8,20 +8,20 @@ Everything the command line does is a library call:
 
 * ``spacempc run``       -> :func:`spacempc.scenario.load` + :func:`spacempc.scenario.run_to_dir`
 * ``spacempc reproduce`` -> :func:`spacempc.scenario.reproduce`
-* ``spacempc compare``   -> :func:`spacempc.compare.compare_to_dir`
-* ``spacempc campaign``  -> :func:`spacempc.campaign.run_campaign`
-* ``spacempc bench``     -> :func:`spacempc.bench.run_benchmark`
+* ``spacempc compare``   -> :func:`spacempc.studies.compare.compare_to_dir`
+* ``spacempc campaign``  -> :func:`spacempc.studies.campaign.run_campaign`
+* ``spacempc bench``     -> :func:`spacempc.studies.bench.run_benchmark`
 """
 
 from . import models
-from .actuators import PWM, PWPF, Ideal, OnOffDeadband, Schmitt
 from .codegen import CompiledProblem, compile_ocp
 from .horizon import Horizon
 from .ocp import OCP
-from .plant import RK4Plant
-from .result import Result, Task
 from .settings import SolverSettings
-from .simulate import simulate
+from .sim.actuators import PWM, PWPF, Ideal, OnOffDeadband, Schmitt
+from .sim.plant import RK4Plant
+from .sim.result import Result, Task
+from .sim.simulate import simulate
 from .solver import CGMRES, UpdateStats, gmres
 
 __version__ = "0.1.0"

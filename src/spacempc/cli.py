@@ -155,7 +155,7 @@ def _configure_compare(p):
 @command("compare", "run the paper's deadband and each anti-chatter/fuel remedy; table and figures",
          _configure_compare)
 def _cmd_compare(args) -> int:
-    from spacempc.compare import compare_to_dir
+    from spacempc.studies.compare import compare_to_dir
 
     table = compare_to_dir(args.scenario, args.out, variants=args.variants,
                            overrides=args.overrides, duration_s=args.duration_s,
@@ -239,7 +239,7 @@ def _configure_campaign(p):
 @command("campaign", "Monte Carlo campaign: dispersed parameters and faults, runs in parallel",
          _configure_campaign)
 def _cmd_campaign(args) -> int:
-    from spacempc import campaign
+    from spacempc.studies import campaign
 
     s = campaign.run_campaign(args.spec, args.out, runs=args.runs, workers=args.workers,
                               scheduler=args.scheduler, progress=args.progress, figures=args.figures,
@@ -261,7 +261,7 @@ def _cmd_campaign(args) -> int:
 
 
 def _configure_bench(p):
-    from spacempc.bench import add_arguments
+    from spacempc.studies.bench import add_arguments
 
     add_arguments(p)
 
@@ -269,7 +269,7 @@ def _configure_bench(p):
 @command("bench", "benchmark C/GMRES (N, kmax, shooting, derivatives) against IPOPT; table and plot",
          _configure_bench)
 def _cmd_bench(args) -> int:
-    from spacempc.bench import main_from_args
+    from spacempc.studies.bench import main_from_args
 
     main_from_args(args)
     return EXIT_OK

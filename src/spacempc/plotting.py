@@ -1,4 +1,4 @@
-"""The paper's figures from a :class:`spacempc.result.Result`.
+"""The paper's figures from a :class:`spacempc.sim.result.Result`.
 
 Figures (names in :data:`FIGURES`):
 
@@ -203,7 +203,7 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
 
     Parameters
     ----------
-    result : spacempc.result.Result
+    result : spacempc.sim.result.Result
     out_dir : str or os.PathLike
         Created if missing.
     prefix : str
@@ -238,7 +238,7 @@ def plot_actuator_comparison(result_a, result_b, labels=("paper deadband", "reme
 
     Parameters
     ----------
-    result_a, result_b : spacempc.result.Result
+    result_a, result_b : spacempc.sim.result.Result
         E.g. the paper's deadband and the best remedy, with the same thrusters.
     labels : (str, str)
         Column titles.
@@ -278,7 +278,7 @@ def plot_firings_impulse(rows, title: str = "firings and impulse") -> Figure:
     Parameters
     ----------
     rows : sequence of dict
-        Rows of :class:`spacempc.compare.ComparisonTable` (keys ``variant``, ``firings``,
+        Rows of :class:`spacempc.studies.compare.ComparisonTable` (keys ``variant``, ``firings``,
         ``impulse_Ns``) for one scenario.
     title : str
     """

@@ -420,7 +420,7 @@ _SECTION_DOC = {
     "plant": "simulated plant (RK4, inputs held over each sample)",
     "simulation": "closed loop",
     "supervisor": "solver health checks and fallback (spacempc.solver.supervisor)",
-    "faults": "faults injected in the plant, not in the controller's model (spacempc.faults)",
+    "faults": "faults injected in the plant, not in the controller's model (spacempc.sim.faults)",
 }
 
 
@@ -552,7 +552,7 @@ class SupervisorSpec:
 
 @dataclass(frozen=True)
 class Faults:
-    """The [faults] section (see :mod:`spacempc.faults`); the defaults inject nothing."""
+    """The [faults] section (see :mod:`spacempc.sim.faults`); the defaults inject nothing."""
 
     stuck: str
     stuck_index: int
@@ -1204,13 +1204,13 @@ class Built:
     scenario: Scenario
     ocp: Any  # spacempc.ocp.OCP
     controller: Any  # spacempc.solver.CGMRES
-    plant: Any  # spacempc.plant.RK4Plant
-    actuator: Any  # spacempc.actuators.Actuator
+    plant: Any  # spacempc.sim.plant.RK4Plant
+    actuator: Any  # spacempc.sim.actuators.Actuator
     x0: Any  # (nx,) float64
     x_target: Any  # (nx,) float64
     duration_s: float
     dt_s: float
-    task: Any  # spacempc.result.Task: what metrics() measures
+    task: Any  # spacempc.sim.result.Task: what metrics() measures
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -1223,8 +1223,8 @@ class Built:
         return meta
 
     def simulate(self):
-        """Run the closed loop once and return the :class:`~spacempc.result.Result`."""
-        from spacempc.simulate import simulate
+        """Run the closed loop once and return the :class:`~spacempc.sim.result.Result`."""
+        from spacempc.sim.simulate import simulate
 
         return simulate(
             self.controller, self.plant, self.actuator, self.x0.copy(), self.duration_s,
@@ -1319,7 +1319,7 @@ def build_controller(scenario: Scenario, ocp=None):
             ctrl = build_supervisor(scenario, solver_cls(ocp, build_horizon(scenario),
                                                          build_settings(scenario), params=params))
             if scenario.cost.input_mode == "signed":
-                from spacempc.actuators import SignedToPair
+                from spacempc.sim.actuators import SignedToPair
 
                 ctrl = SignedToPair(ctrl)
             return ctrl
@@ -1345,10 +1345,10 @@ def build_supervisor(scenario: Scenario, controller):
 
 
 def build_faults(scenario: Scenario) -> list:
-    """The :mod:`spacempc.faults` objects of the [faults] section, in the order the plant applies
+    """The :mod:`spacempc.sim.faults` objects of the [faults] section, in the order the plant applies
     them: actuation delay, thrust error, stuck thruster (inputs); measurement delay, then noise
     (measurements); parameter mismatch. Empty when nothing is injected."""
-    from spacempc import faults as fl
+    from spacempc.sim import faults as fl
 
     f = scenario.faults
     out: list = []
@@ -1377,9 +1377,9 @@ def build_faults(scenario: Scenario) -> list:
 
 
 def build_actuator(scenario: Scenario):
-    """:class:`~spacempc.actuators.OnOffDeadband` (eq. 4-5, thruster 1 pushes +x, thruster 2
-    pushes -x) or :class:`~spacempc.actuators.Ideal`, from the [actuator] section."""
-    from spacempc import actuators
+    """:class:`~spacempc.sim.actuators.OnOffDeadband` (eq. 4-5, thruster 1 pushes +x, thruster 2
+    pushes -x) or :class:`~spacempc.sim.actuators.Ideal`, from the [actuator] section."""
+    from spacempc.sim import actuators
 
     a = scenario.actuator
     if a.kind == "ideal":
@@ -1396,15 +1396,15 @@ def build_actuator(scenario: Scenario):
 
 
 def build_plant(scenario: Scenario, problem=None):
-    """:class:`~spacempc.plant.RK4Plant` of the scenario's model (``problem``: an OCP or an
+    """:class:`~spacempc.sim.plant.RK4Plant` of the scenario's model (``problem``: an OCP or an
     already compiled problem, to share the controller's kernels); a
-    :class:`~spacempc.faults.FaultyPlant` when the [faults] section injects anything."""
-    from spacempc.plant import RK4Plant
+    :class:`~spacempc.sim.faults.FaultyPlant` when the [faults] section injects anything."""
+    from spacempc.sim.plant import RK4Plant
 
     problem = build_ocp(scenario) if problem is None else problem
     faults = build_faults(scenario)
     if faults:
-        from spacempc.faults import FaultyPlant
+        from spacempc.sim.faults import FaultyPlant
 
         try:
             return FaultyPlant(problem, faults=faults, substeps=scenario.plant.substeps)
@@ -1415,9 +1415,9 @@ def build_plant(scenario: Scenario, problem=None):
 
 
 def build_task(scenario: Scenario):
-    """:class:`~spacempc.result.Task` for the metrics: the objective body's position index,
+    """:class:`~spacempc.sim.result.Task` for the metrics: the objective body's position index,
     target and start, the chain's gap pairs, the settling band."""
-    from spacempc.result import Task as MetricsTask
+    from spacempc.sim.result import Task as MetricsTask
 
     s = scenario
     i = s.passive_position_index
@@ -1469,7 +1469,7 @@ def _as_scenario(s: Scenario | str | os.PathLike, overrides: Iterable[str] = ())
 
 
 def run_scenario(scenario: Scenario | str | os.PathLike, overrides: Iterable[str] = ()):
-    """Build and run one closed loop; return the :class:`~spacempc.result.Result`
+    """Build and run one closed loop; return the :class:`~spacempc.sim.result.Result`
     (``result.metrics(build_task(s))`` gives the task's figures of merit)."""
     return build(_as_scenario(scenario, overrides)).simulate()
 

@@ -68,7 +68,7 @@ def flexible_chain(
         Optional remedy terms of :func:`~spacempc.models._common.remedy_cost` (default 0: none).
     signed_input : bool, default False
         One signed input ``u1`` in ``[u_min[1], u_max[0]]`` instead of the thruster pair (use
-        with :class:`spacempc.actuators.SignedToPair`): its positive part pushes
+        with :class:`spacempc.sim.actuators.SignedToPair`): its positive part pushes
         ``thruster_bodies[0]``, its negative part ``thruster_bodies[1]``, split smoothly in the
         model as ``u+ = (u + sqrt(u^2 + e^2) - e) / 2``, ``u- = u - u+`` (``e = split_eps_N``, N),
         so the total force is exact. ``R`` and ``r_dummy`` are averaged.

@@ -46,7 +46,7 @@ def rigid_body(
         Optional remedy terms of :func:`~spacempc.models._common.remedy_cost` (default 0: none).
     signed_input : bool, default False
         One signed input ``u1`` in ``[u_min[1], u_max[0]]`` instead of the thruster pair (use
-        with :class:`spacempc.actuators.SignedToPair`); ``R`` and ``r_dummy`` are averaged.
+        with :class:`spacempc.sim.actuators.SignedToPair`); ``R`` and ``r_dummy`` are averaged.
     v_cruise, cruise_tau_s, huber_m : float, optional
         Speed-limited tracking of :func:`~spacempc.models._common.cruise_errors` (default
         None: none): velocity error ``x2 - v_ref(e)``, ``v_ref = v_cruise tanh(e / (v_cruise

@@ -2,7 +2,7 @@
 
 :class:`Supervisor` wraps any controller with the interface ``init(t, x)``, ``update(t, x)``,
 ``stats``, ``nx``, ``nu``, ``dt`` (e.g. :class:`spacempc.solver.CGMRES`) and offers the same
-interface, so :func:`spacempc.simulate.simulate` runs it unchanged.
+interface, so :func:`spacempc.sim.simulate.simulate` runs it unchanged.
 
 Per update it checks
 --------------------

@@ -7,7 +7,7 @@ vector, so that plant and model can differ (mass errors, stiffer links, ...).
 Hooks for faults and sensors
 ----------------------------
 :meth:`RK4Plant.step` passes the actuator's force profile through
-:meth:`RK4Plant.transform_input` before integrating, and :func:`spacempc.simulate.simulate`
+:meth:`RK4Plant.transform_input` before integrating, and :func:`spacempc.sim.simulate.simulate`
 feeds the controller :meth:`RK4Plant.measure` of the true state. Both are identities here;
 a subclass (or a later fault layer) overrides them for stuck thrusters, thrust errors, sensor
 noise or delays without touching the integrator.
@@ -199,7 +199,7 @@ class RK4Plant:
             State at ``t``.
         profile : array_like, shape (segments, nu) or (nu,)
             Forces (N) held over ``segments`` equal sub-intervals of ``dt`` (an actuator's
-            :meth:`~spacempc.actuators.Actuator.apply` output); a 1-D vector is one segment.
+            :meth:`~spacempc.sim.actuators.Actuator.apply` output); a 1-D vector is one segment.
         dt : float
             Sampling period (s), > 0.
 

@@ -78,7 +78,7 @@ __all__ = ["CampaignError", "CampaignSpec", "Dispersion", "Criteria", "load_spec
 #: Distributions of a dispersion.
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 
-#: Metrics kept per run (from :meth:`spacempc.result.Result.metrics`), in column order.
+#: Metrics kept per run (from :meth:`spacempc.sim.result.Result.metrics`), in column order.
 METRIC_COLUMNS = ("completed", "clean", "final_error_m", "settling_time_s", "overshoot_m",
                   "final_speed_mps", "max_gap_error_m", "impulse_Ns", "firings", "time_both_on_s",
                   "max_residual", "median_residual", "n_ok", "n_degraded", "n_failed", "n_samples")
@@ -279,7 +279,7 @@ _DIST_KEYS = {"uniform": {"low", "high"}, "normal": {"mean", "std", "low", "high
 
 
 def _builtin_dir():
-    return resources.files("spacempc").joinpath("campaigns")
+    return resources.files("spacempc.studies").joinpath("campaigns")
 
 
 def list_builtin() -> list[str]:
@@ -630,7 +630,7 @@ def _read_rows(runs_dir: Path) -> dict[int, dict]:
 
 
 def _commit(runs_dir: Path, row: dict) -> None:
-    from spacempc.result import to_jsonable
+    from spacempc.sim.result import to_jsonable
 
     _atomic_write(_run_file(runs_dir, row["run_id"]),
                   json.dumps(to_jsonable(row), allow_nan=False, sort_keys=True) + "\n")
@@ -659,7 +659,7 @@ def _execute_processes(payloads, on_row, workers: int):
         ctx = multiprocessing.get_context("fork")
     else:
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["spacempc.campaign"])
+        ctx.set_forkserver_preload(["spacempc.studies.campaign"])
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     got_one = False
     try:
@@ -870,7 +870,7 @@ def finalize(spec: CampaignSpec, out_dir: str | os.PathLike, runs: int, *, figur
     if wall_s is not None:
         summary["wall_s"] = wall_s
         summary["executed_now"] = executed
-    from spacempc.result import to_jsonable
+    from spacempc.sim.result import to_jsonable
 
     _atomic_write(out / "summary.json", json.dumps(to_jsonable(summary), indent=2, allow_nan=False) + "\n")
     if figures and len(df):

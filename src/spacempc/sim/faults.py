@@ -11,10 +11,10 @@ model. Each fault is a small object with up to three hooks, all identities by de
 ``plant_params(problem, p) -> p``
     The plant's parameter vector (mass, stiffness, damping, ...), from the model's.
 
-:class:`FaultyPlant` is an :class:`~spacempc.plant.RK4Plant` that chains a list of faults: input
+:class:`FaultyPlant` is an :class:`~spacempc.sim.plant.RK4Plant` that chains a list of faults: input
 faults in list order on every step, measurement faults in list order on every sample, parameter
 faults once at construction. Faults with memory (delays, noise) are cleared by :meth:`Fault.reset`,
-which :func:`spacempc.simulate.simulate` calls (through ``plant.reset()``) at the start of every
+which :func:`spacempc.sim.simulate.simulate` calls (through ``plant.reset()``) at the start of every
 run, so that a run is reproducible.
 
 Faults
@@ -51,7 +51,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from spacempc.plant import RK4Plant
+from spacempc.sim.plant import RK4Plant
 
 __all__ = ["Fault", "StuckThruster", "ThrustError", "ActuationDelay", "MeasurementDelay",
            "MeasurementNoise", "ParameterMismatch", "FaultyPlant", "STUCK_MODES"]
@@ -227,7 +227,7 @@ class MeasurementDelay(Fault):
     ----------
     samples : int
         Delay in samples, >= 0. :meth:`measure` must be called once per sample (as
-        :func:`spacempc.simulate.simulate` does).
+        :func:`spacempc.sim.simulate.simulate` does).
     """
 
     def __init__(self, samples: int):
@@ -331,12 +331,12 @@ class ParameterMismatch(Fault):
 
 
 class FaultyPlant(RK4Plant):
-    """An :class:`~spacempc.plant.RK4Plant` with faults injected.
+    """An :class:`~spacempc.sim.plant.RK4Plant` with faults injected.
 
     Parameters
     ----------
     problem : CompiledProblem or OCP
-        As for :class:`~spacempc.plant.RK4Plant`.
+        As for :class:`~spacempc.sim.plant.RK4Plant`.
     faults : sequence of Fault, default ()
         Applied in order: input hooks on every :meth:`step`, measurement hooks on every
         :meth:`measure`, parameter hooks once here (on top of ``params``).
@@ -361,7 +361,7 @@ class FaultyPlant(RK4Plant):
         faults = tuple(faults)
         for i, f in enumerate(faults):
             if not isinstance(f, Fault):
-                raise TypeError(f"faults[{i}]: expected a spacempc.faults.Fault, got {type(f).__name__}")
+                raise TypeError(f"faults[{i}]: expected a spacempc.sim.faults.Fault, got {type(f).__name__}")
             f.check(self.nx, self.nu)
         self.faults = faults
         self.p_model = self.p.copy()
@@ -374,7 +374,7 @@ class FaultyPlant(RK4Plant):
         self.reset()
 
     def reset(self) -> None:
-        """Clear every fault's memory (called by :func:`~spacempc.simulate.simulate` per run)."""
+        """Clear every fault's memory (called by :func:`~spacempc.sim.simulate.simulate` per run)."""
         for f in self.faults:
             f.reset()
 

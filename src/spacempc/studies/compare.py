@@ -98,7 +98,7 @@ class ComparisonTable:
         Keys of :data:`COLUMNS` (values float, int, bool, str or ``None`` where not applicable)
         plus ``description`` and ``overrides``.
     results : dict
-        ``(scenario, variant) -> spacempc.result.Result`` (for figures); not serialised.
+        ``(scenario, variant) -> spacempc.sim.result.Result`` (for figures); not serialised.
     best : dict
         ``scenario -> name of the best variant`` (see :func:`best_variant`).
     """
@@ -151,7 +151,7 @@ class ComparisonTable:
         return "\n".join(lines) + "\n"
 
     def to_json(self) -> dict[str, Any]:
-        from spacempc.result import to_jsonable
+        from spacempc.sim.result import to_jsonable
 
         return to_jsonable({"rows": self.rows, "best": self.best})
 
@@ -271,7 +271,7 @@ def compare(scenario: str | os.PathLike | Iterable = "cooperative", *, variants=
     duration_s : float, optional
         Simulated time (s) instead of the scenario's (e.g. short runs in tests).
     keep_results : bool, default True
-        Keep every :class:`~spacempc.result.Result` in ``table.results`` (needed for figures).
+        Keep every :class:`~spacempc.sim.result.Result` in ``table.results`` (needed for figures).
 
     Returns
     -------

@@ -34,7 +34,7 @@ Closed-loop cost
     scenario and N)``; ``J_diff_pct = 100 (J_ratio - 1)``.
 Final error
     ``|x_final[passive] - target|`` (m) of the passive body at the end of the run
-    (:meth:`spacempc.result.Result.metrics`); ``final_error_diff_m`` is that minus IPOPT's.
+    (:meth:`spacempc.sim.result.Result.metrics`); ``final_error_diff_m`` is that minus IPOPT's.
 Speed-up
     ``median update time of IPOPT / median update time of the cell`` (same scenario and N).
 Diverged
@@ -58,7 +58,7 @@ Numerics only: this module never imports matplotlib at module level (the figure 
 
 Examples
 --------
->>> from spacempc.bench import run_benchmark
+>>> from spacempc.studies.bench import run_benchmark
 >>> res = run_benchmark(scenarios=("direct",), N=(10,), kmax=(3,), duration_s=0.5,
 ...                     startup=False, progress=False)                      # doctest: +SKIP
 >>> print(res.to_markdown())                                                # doctest: +SKIP
@@ -269,7 +269,7 @@ def _summarise(result, built, wall_s: float) -> dict[str, Any]:
 
 
 def _run_cell(built, controller) -> tuple[Any, float]:
-    from spacempc.simulate import simulate
+    from spacempc.sim.simulate import simulate
 
     tic = time.perf_counter()
     result = simulate(controller, built.plant, built.actuator, built.x0.copy(), built.duration_s,

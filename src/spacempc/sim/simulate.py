@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from spacempc.result import Result
+from spacempc.sim.result import Result
 
 __all__ = ["simulate"]
 
@@ -42,7 +42,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     then for each sample ``k = 0 .. n-1`` with ``t_k = t0 + k dt``:
 
     0. (once) ``plant.reset()`` if the plant has one (clears fault memories such as delay lines
-       and noise generators, :mod:`spacempc.faults`);
+       and noise generators, :mod:`spacempc.sim.faults`);
     1. ``y = plant.measure(t_k, x_k)`` if the plant has ``measure`` (sensor hook), else ``x_k``;
     2. ``u_mpc = controller.update(t_k, y)``, then ``controller.stats`` is read
        (``residual``, ``iterations``, ``update_time_s``; missing ones are recorded as NaN / -1 /
@@ -59,8 +59,8 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         Offers ``init(t, x)``, ``update(t, x) -> (nu,)``, ``stats``, ``nx``, ``nu``, ``dt`` (s),
         e.g. :class:`spacempc.solver.CGMRES`.
     plant
-        Offers ``step(t, x, profile, dt) -> x_next`` (e.g. :class:`spacempc.plant.RK4Plant`).
-    actuator : spacempc.actuators.Actuator
+        Offers ``step(t, x, profile, dt) -> x_next`` (e.g. :class:`spacempc.sim.plant.RK4Plant`).
+    actuator : spacempc.sim.actuators.Actuator
         Maps ``u_mpc`` to the applied force profile.
     x0 : array_like, shape (nx,)
         Initial state.
@@ -84,7 +84,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
 
     Returns
     -------
-    spacempc.result.Result
+    spacempc.sim.result.Result
 
     Raises
     ------

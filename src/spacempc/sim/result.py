@@ -1,6 +1,6 @@
 """Closed-loop results: time-major histories with names and units, metrics, atomic saving.
 
-A :class:`Result` is what :func:`spacempc.simulate.simulate` returns. Sample ``k`` covers
+A :class:`Result` is what :func:`spacempc.sim.simulate.simulate` returns. Sample ``k`` covers
 ``[t[k], t[k] + dt)``: ``x[k]`` is the true state at its start, ``u_mpc[k]`` the controller's
 continuous input, ``u[k]`` the mean force applied over the sample, and rows
 ``k*substeps .. (k+1)*substeps - 1`` of ``u_profile`` the forces actually held over its
@@ -16,7 +16,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -471,7 +471,7 @@ class Result:
         m["time_both_on_s"] = float(sum(np.sum(on[:, a] & on[:, b]) for a, b in pairs) * h) if pairs else None
         isp = self.meta.get("isp_s")
         if isp is not None and np.isfinite(float(isp)) and float(isp) > 0:
-            from spacempc.actuators import propellant_kg
+            from spacempc.sim.actuators import propellant_kg
 
             m["propellant_kg"] = propellant_kg(m["impulse_Ns"], float(isp))
 

@@ -3,7 +3,7 @@
 The MPC computes a continuous input ``u_mpc`` (N) once per sampling period ``dt`` (s). An actuator
 maps it to a *force profile*: an array of shape ``(substeps, nu)`` whose row ``j`` is the force
 vector (N) held constant over the ``j``-th of ``substeps`` equal sub-intervals of the period.
-The plant (:class:`spacempc.plant.RK4Plant`) integrates the dynamics over each row in turn.
+The plant (:class:`spacempc.sim.plant.RK4Plant`) integrates the dynamics over each row in turn.
 
 Classes
 -------
@@ -703,7 +703,7 @@ class SignedToPair:
 
     Wraps a controller whose model has a single input ``u`` (N) in ``[-u_max, u_max]`` (e.g.
     :func:`spacempc.models.rigid_body` with ``signed_input=True``) and presents it to
-    :func:`spacempc.simulate.simulate` as the paper's two-thruster controller: ``update``
+    :func:`spacempc.sim.simulate.simulate` as the paper's two-thruster controller: ``update``
     returns ``(max(u, 0), min(u, 0))``, so the +x thruster gets the positive part and the -x
     thruster the negative part and **the two are never commanded together**. Any two-thruster
     modulator (:class:`OnOffDeadband`, :class:`Schmitt`, :class:`PWPF`, :class:`PWM`) then
