@@ -228,27 +228,19 @@ def test_cgmres_exploding_residual_in_closed_loop_is_caught():
 
 
 def test_spurious_branch_is_detected_and_recovered():
-    """A solution sitting at a maximum in its dummy inputs (negative multipliers) has a small
-    ||F|| but a negative d2H/dv2: CGMRES reports it and the supervisor re-initialises."""
-    import spacempc as smp
-    from spacempc.models import rigid_body
-    from spacempc.solver.supervisor import Supervisor
-
-    ocp = rigid_body()
-    ctrl = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=20))
-    x = np.array([5.0, 0.2])
-    ctrl.init(1.0, x)
-    ctrl.update(1.0, x)
-    assert ctrl.stats.dummy_curvature_min > 0
-    Z = ctrl.stages
-    iv = ocp.nu + np.arange(ocp.nv)
-    Z[:, iv] *= -1.0  # reflect dummies and multipliers: still C = 0, H_v = 0, but a maximum
-    Z[:, iv + ocp.nv] *= -1.0
-    ctrl.update(1.01, x)
-    assert ctrl.stats.dummy_curvature_min < 0
-    sup = Supervisor(ctrl, curvature_patience=3)
-    statuses = [sup.update(1.02 + 0.01 * k, x) is not None and sup.stats.status for k in range(3)]
-    assert statuses[:2] == ["ok", "ok"]  # a brief negative curvature is tolerated
-    assert statuses[2] == "degraded" and sup.stats.reinitialised
-    assert ctrl.stats.dummy_curvature_min > 0
-    assert any("spurious" in reason for _, _, reason in sup.events)
+    """A fast cruise-speed cost makes the continuation lock onto a spurious stationary point in
+    its first 0.1 s: most stages at a maximum in a dummy input, u = -50 N, the body pushed the
+    wrong way, all with a small ||F||. CGMRES reports the fraction of such stages; the
+    supervisor re-initialises and the body moves toward its target."""
+    ov = ["cost.input_mode=signed", "cost.v_cruise_m_per_s=0.8", "cost.cruise_tau_s=4.0", "cost.huber_m=1.0",
+          "actuator.kind=pwpf", "actuator.pwpf_tau_s=2.0", "simulation.duration_s=5"]
+    bare = sc.build(sc.load("cooperative", ov + ["supervisor.enabled=false"]))
+    r0 = bare.simulate()
+    inner = bare.controller.inner  # SignedToPair wraps the CGMRES (no supervisor here)
+    assert inner.stats.dummy_maxima_fraction > 0.5 and inner.stats.dummy_curvature_min < 0
+    assert r0.x_final[2] < 0.0 and r0.x_final[3] < 0.0  # the passive body went backwards
+    built = sc.build(sc.load("cooperative", ov))
+    r1 = built.simulate()
+    assert r1.meta["solver_status_counts"].get("degraded", 0) >= 1
+    assert any("spurious" in str(e) for e in r1.meta.get("solver_events", []))
+    assert r1.x_final[2] > 0.5 and r1.x_final[3] > 0.2  # moving toward 25 m

@@ -379,9 +379,11 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("reinit", "bool", True,
                doc="re-initialise (zero-horizon Newton) at the current state after a failure"),
         _Field("check_curvature", "bool", True,
-               doc="a stage stuck at a maximum in a dummy input (spurious branch) is a failure"),
+               doc="a spurious branch (most of the horizon at a maximum in a dummy input) is a failure"),
         _Field("curvature_patience", "int", 20, lo=1, hi=10**9,
-               doc="consecutive updates of negative dummy curvature before that counts"),
+               doc="consecutive updates on a spurious branch before that counts as a failure"),
+        _Field("curvature_fraction", "float", 0.5, unit="-", lo=0.0, lo_strict=True, hi=1.0,
+               doc="fraction of the horizon at a maximum in a dummy input that makes a spurious branch"),
     ),
     "faults": (
         _Field("stuck", "str", "none", choices=("none", "off", "on"),
@@ -548,6 +550,7 @@ class SupervisorSpec:
     reinit: bool
     check_curvature: bool
     curvature_patience: int
+    curvature_fraction: float
 
 
 @dataclass(frozen=True)
@@ -1341,7 +1344,8 @@ def build_supervisor(scenario: Scenario, controller):
     return Supervisor(controller, policy=v.policy, residual_limit=v.residual_limit,
                       value_limit=v.value_limit, hold_max_samples=v.hold_max_samples,
                       check_costates=v.check_costates, reinit=v.reinit,
-                      check_curvature=v.check_curvature, curvature_patience=v.curvature_patience)
+                      check_curvature=v.check_curvature, curvature_patience=v.curvature_patience,
+                      curvature_fraction=v.curvature_fraction)
 
 
 def build_faults(scenario: Scenario) -> list:

@@ -738,6 +738,11 @@ class SignedToPair:
     def stats(self):
         return getattr(self.inner, "stats", None)
 
+    @property
+    def events(self):
+        """The wrapped controller's event log (e.g. a :class:`~spacempc.solver.supervisor.Supervisor`'s)."""
+        return getattr(self.inner, "events", None)
+
     def init(self, t, x):
         return self.inner.init(t, x)
 

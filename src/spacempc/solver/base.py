@@ -45,6 +45,10 @@ class UpdateStats:
         means some stage sits at a *maximum* in a dummy input: a spurious stationary point of the
         dummy-input form (with the paper's cost, a negative box multiplier). ``nan`` when the
         controller does not report it, ``inf`` without dummies.
+    dummy_maxima_fraction : float
+        Fraction of the horizon's stages with a negative ``d2H/dv2`` (0 to 1; ``nan`` when not
+        reported). A spurious branch covers most of the horizon; a bound activating or noisy
+        measurements give a few stages briefly.
     """
 
     residual: float = float("nan")
@@ -54,6 +58,7 @@ class UpdateStats:
     solution_max: float = float("nan")
     costate_max: float = float("nan")
     dummy_curvature_min: float = float("nan")
+    dummy_maxima_fraction: float = float("nan")
 
 
 def as_problem(problem) -> CompiledProblem:

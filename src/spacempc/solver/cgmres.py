@@ -306,11 +306,11 @@ class CGMRES(NMPCController):
         if x.shape != (self.nx,):
             self._check_x(x)
         if self._variant == "fd":
-            res, k, umax, lmax, cmin = self._core.update(
+            res, k, umax, lmax, cmin, cfrac = self._core.update(
                 float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
             )
         else:
-            res, k, umax, lmax, cmin = self._core.update_linear(
+            res, k, umax, lmax, cmin, cfrac = self._core.update_linear(
                 float(t), x, self.U, self.dU, self.X, self.LMD, self._D, self.p, self._cfg, self._W,
                 self._V, self._Hm, self._vecs, self._small, self._xs, self._mode, int(self._multiple),
             )
@@ -325,6 +325,7 @@ class CGMRES(NMPCController):
         st.solution_max = umax
         st.costate_max = lmax
         st.dummy_curvature_min = cmin
+        st.dummy_maxima_fraction = cfrac
         st.update_time_s = time.perf_counter() - tic
         return u
 

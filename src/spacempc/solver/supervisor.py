@@ -127,14 +127,17 @@ class Supervisor:
         Also check the costates (free for controllers that report ``stats.costate_max``, like
         CGMRES; one extra residual evaluation per update otherwise).
     check_curvature : bool, default True
-        Treat a ``stats.dummy_curvature_min`` that stays negative for ``curvature_patience``
-        consecutive updates as a failure, so the controller is re-initialised. A negative value
-        means some stage sits at a *maximum* in a dummy input: a spurious stationary point of
-        the dummy-input form, which the continuation can follow with a small ``||F||`` (seen
-        with fast cruise-speed costs, where the thrusters then push the wrong way). Brief
-        negative values while a bound activates are transients and are not counted.
+        Treat a spurious branch as a failure, so the controller is re-initialised: at least
+        ``curvature_fraction`` of the horizon's stages at a *maximum* in a dummy input
+        (``stats.dummy_maxima_fraction``; ``d2H/dv2 < 0``) for ``curvature_patience``
+        consecutive updates. The continuation can follow such a spurious stationary point of
+        the dummy-input form with a small ``||F||`` (seen with fast cruise-speed costs, where
+        the thrusters then push the wrong way). A few stages briefly negative, while a bound
+        activates or under measurement noise, are transients and do not count.
     curvature_patience : int, default 20
-        Consecutive updates with negative curvature before it counts as a failure.
+        Consecutive updates before a spurious branch counts as a failure.
+    curvature_fraction : float, default 0.5
+        Fraction of the horizon that must sit at a maximum.
     reinit : bool, default True
         Try to re-initialise the controller at the current ``(t, x)`` after a failure.
     reinit_solve : bool, optional
@@ -161,7 +164,7 @@ class Supervisor:
                  value_limit: float = 1e9, residual_warn: float | None = None,
                  hold_max_samples: int = 100, check_costates: bool = True, reinit: bool = True,
                  reinit_solve: bool | None = None, check_curvature: bool = True,
-                 curvature_patience: int = 20):
+                 curvature_patience: int = 20, curvature_fraction: float = 0.5):
         for attr in ("init", "update"):
             if not callable(getattr(controller, attr, None)):
                 raise TypeError(f"Supervisor.controller: expected a controller with init() and update(), "
@@ -195,6 +198,10 @@ class Supervisor:
                 or curvature_patience < 1:
             raise ValueError(f"Supervisor.curvature_patience: expected an integer >= 1, got {curvature_patience!r}")
         self.curvature_patience = int(curvature_patience)
+        cf = float(curvature_fraction)
+        if not 0.0 < cf <= 1.0:
+            raise ValueError(f"Supervisor.curvature_fraction: expected a fraction in (0, 1], got {curvature_fraction!r}")
+        self.curvature_fraction = cf
         self._neg_curvature_run = 0
         self.reinit = bool(reinit)
         self.reinit_solve = reinit_solve
@@ -333,12 +340,13 @@ class Supervisor:
             if res > self.residual_limit:
                 return None, f"residual ||F|| = {res:.3g} > residual_limit {self.residual_limit:g}"
         if self.check_curvature:
-            cmin = float(self._stat(inner, "dummy_curvature_min", float("nan")))
-            self._neg_curvature_run = self._neg_curvature_run + 1 if cmin < 0.0 else 0
+            frac = float(self._stat(inner, "dummy_maxima_fraction", float("nan")))
+            self._neg_curvature_run = self._neg_curvature_run + 1 if frac >= self.curvature_fraction else 0
             if self._neg_curvature_run >= self.curvature_patience:
                 self._neg_curvature_run = 0
-                return None, (f"spurious stationary point: a stage has sat at a maximum in a dummy input for "
-                              f"{self.curvature_patience} updates (min d2H/dv2 = {cmin:.3g} < 0)")
+                cmin = float(self._stat(inner, "dummy_curvature_min", float("nan")))
+                return None, (f"spurious stationary point: {frac:.0%} of the horizon has sat at a maximum in a "
+                              f"dummy input for {self.curvature_patience} updates (min d2H/dv2 = {cmin:.3g})")
         if str(self._stat(inner, "status", "ok")) == "failed":
             return None, "the controller reported status 'failed'"
         if self.check_costates and not fast and callable(getattr(ctrl, "predicted_costates", None)):

@@ -58,21 +58,28 @@ def max_abs(a):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def dummy_curvature_min(t, T, U, X, LMD, p, out):
-    """``min d2H/dv^2`` over every stage and dummy input at the prediction ``(X, LMD)`` of ``U``:
-    negative where a stage sits at a maximum in a dummy (a spurious stationary point of the
-    dummy-input form). ``inf`` for problems without dummies."""
+def dummy_curvature(t, T, U, X, LMD, p, out):
+    """``(min d2H/dv^2, fraction of stages with some d2H/dv^2 < 0)`` over the horizon, at the
+    prediction ``(X, LMD)`` of ``U``. A negative value means a stage sits at a maximum in a
+    dummy input (a spurious stationary point of the dummy-input form). ``(inf, 0)`` for
+    problems without dummies."""
     N = U.shape[0] // NUC
     dtau = T / N
     m = math.inf
+    bad = 0
     if NV == 0:
-        return m
+        return m, 0.0
     for i in range(N):
         hvv(t + i * dtau, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, out)
+        neg = False
         for a in range(NV):
             if out[a] < m or not math.isfinite(out[a]):
                 m = out[a]
-    return m
+            if out[a] < 0.0:
+                neg = True
+        if neg:
+            bad += 1
+    return m, bad / N
 
 
 @njit(cache=True)
@@ -123,11 +130,11 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     by forward differences and GMRES warm-started at the previous ``dU``.
 
     Returns ``(||F(U(t), x, t)||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|,
-    min d2H/dv^2 at t)``; a non-finite ``x`` returns ``(nan, -1, nan, nan, nan)`` and leaves
-    ``U`` untouched.
+    min d2H/dv^2 at t, fraction of stages at a maximum in a dummy)``; a non-finite ``x``
+    returns NaNs with ``-1`` iterations and leaves ``U`` untouched.
     """
     if not all_finite(x):
-        return math.nan, -1, math.nan, math.nan, math.nan
+        return math.nan, -1, math.nan, math.nan, math.nan, math.nan
     T_f = cfg[0]
     alpha = cfg[1]
     h = cfg[2]
@@ -150,7 +157,7 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
         x1[j] = x[j] + h * dx[j]
     F(U, x, t, T, p, X, LMD, fbuf, F0)
     lmax = max_abs(LMD)
-    cmin = dummy_curvature_min(t, T, U, X, LMD, p, vecs[4])
+    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     F(U, x1, t1, T1, p, X, LMD, fbuf, F1)
     for i in range(n):
         Utmp[i] = U[i] + h * dU[i]
@@ -163,7 +170,7 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     m = krylov_solve(U, x1, t1, T1, F1, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, dU)
     for i in range(n):
         U[i] += dt * dU[i]
-    return norm(F0), m, max_abs(U), lmax, cmin
+    return norm(F0), m, max_abs(U), lmax, cmin, cfrac
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -209,12 +216,13 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
     Hessians. ``D`` is scratch ``(2, N + 1, NX)``, ``W`` the workspace of :func:`linear.carve`.
 
     Returns ``(residual, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at
-    t)``: the residual is ``||H_z||`` for single shooting, and ``sqrt(||H_z||^2 + ||state
-    residual||^2 + ||costate residual||^2)`` for multiple shooting. A non-finite ``x`` returns
-    ``(nan, -1, nan, nan, nan)`` and leaves the unknowns untouched.
+    t, fraction of stages at a maximum in a dummy)``: the residual is ``||H_z||`` for single
+    shooting, and ``sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2)`` for
+    multiple shooting. A non-finite ``x`` returns NaNs with ``-1`` iterations and leaves the
+    unknowns untouched.
     """
     if not all_finite(x):
-        return math.nan, -1, math.nan, math.nan, math.nan
+        return math.nan, -1, math.nan, math.nan, math.nan, math.nan
     T_f = cfg[0]
     alpha = cfg[1]
     h = cfg[2]
@@ -241,7 +249,7 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
         for j in range(NX):
             ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
     lmax = max_abs(LMD)
-    cmin = dummy_curvature_min(t, T, U, X, LMD, p, vecs[4])
+    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     if condense:
         condensation(t, T, U, X, LMD, p, ws, mode, h)
     dx0 = xs[0]
@@ -317,7 +325,7 @@ def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mod
             for j in range(NX):
                 X[i, j] += dt * dX[i, j]
                 LMD[i, j] += dt * dL[i, j]
-    return math.sqrt(res2), m, max_abs(U), lmax, cmin
+    return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
 
 
 @njit(cache=True, fastmath=FASTMATH)
