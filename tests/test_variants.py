@@ -132,3 +132,26 @@ def test_non_finite_state_raises_and_keeps_the_solution(shooting, derivatives):
     np.testing.assert_array_equal(c.U, U)
     assert c.stats.solution_max == pytest.approx(np.abs(U).max())
     assert np.isfinite(c.stats.costate_max)
+
+
+@pytest.mark.parametrize("shooting,derivatives", VARIANTS)
+def test_start_exactly_at_the_box_centres_does_not_stall(shooting, derivatives):
+    """Every stage starts at the centre of its boxes (u = ubar, v = -r, mu = 0: a point where
+    several Krylov directions vanish). The update must still move U toward the optimum."""
+    ocp = rigid_body()
+    c = _ctrl(ocp, shooting, derivatives, horizon=smp.Horizon(3.0), N=20)
+    x = np.array([25.0, 0.0])  # at rest on the target: the optimum is small thrust, far from the centres
+    c.init(0.0, x, solve=False)
+    z = np.zeros(ocp.nuc)
+    for i, b in enumerate(ocp.bounds):
+        z[i] = b.centre
+        z[ocp.nu + i] = -b.half_width
+    c.U[:] = np.tile(z, c.N)
+    c.dU[:] = 0.0
+    if shooting == "multiple":
+        c._sync(0.0, x)
+    r0 = c.residual(0.0, x)
+    for k in range(300):
+        c.update(k * c.dt, x)
+    assert np.abs(c.stages[0, :2] - z[:2]).max() > 10.0  # moved off the centres (25 N, -25 N)
+    assert c.residual(3.0, x) < 1e-2 * r0
