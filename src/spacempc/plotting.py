@@ -294,6 +294,10 @@ def plot_firings_impulse(rows, title: str = "firings and impulse") -> Figure:
         ax.grid(True, axis="y", alpha=0.3)
         if rows and vals[0] > 0:
             ax.axhline(vals[0], color="grey", ls="--", lw=0.8)
+        positive = [v for v in vals if v > 0]
+        if key == "firings" and positive and max(positive) > 20 * min(positive):
+            ax.set_yscale("log")  # counts spanning decades (a PWM fires every sample)
+            ax.set_ylabel(label + ", log scale")
     axes[-1].set_xticks(x, names, rotation=25, ha="right")
     axes[0].set_title(title)
     return fig
