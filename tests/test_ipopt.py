@@ -313,3 +313,22 @@ def test_sympy_to_casadi_matches_sympy():
         sympy_to_casadi(a + sp.Symbol("zz"), mapping)
     with pytest.raises(TypeError, match="unsupported"):
         sympy_to_casadi(sp.gamma(a), mapping)
+
+
+def test_spurious_stationary_points_are_repaired_in_both_solvers():
+    """At x = (15 m, 0) plain IPOPT stops at a KKT point of the dummy-input form where stages
+    sit at a maximum in their dummy input; both controllers reflect such stages and re-solve,
+    and then agree on the proper optimum."""
+    ocp = smp.models.rigid_body()
+    x = np.array([15.0, 0.0])
+    H, st = smp.Horizon(3.0), smp.SolverSettings(N=50)
+    ip = IpoptNMPC(ocp, H, st)
+    ip.init(0.0, x)
+    cg = smp.CGMRES(ocp, H, st)
+    cg.init(0.0, x)
+    assert not ip.dummy_maxima(0.0, x).any() and not cg.dummy_maxima(0.0, x).any()
+    assert cg.residual(0.0, x) < 1e-8
+    np.testing.assert_allclose(ip.stages[:, :2], cg.stages[:, :2], atol=1e-6)
+    ip.repair_attempts = 0  # without the repair IPOPT keeps the spurious point here
+    ip.init(0.0, x)
+    assert ip.dummy_maxima(0.0, x).any()

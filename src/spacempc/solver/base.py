@@ -167,3 +167,38 @@ class NMPCController:
         """Costates ``lmd_0..lmd_N`` of the current solution, ``(N + 1, nx)``."""
         self.residual(t, x)
         return self._LMD.copy()
+
+    # ------------------------------------------------------------------ dummy-input branches
+    @property
+    def _iv(self) -> np.ndarray:
+        """Indices of the dummy inputs in a stage ``(u, v, mu)``."""
+        return self.nu + np.arange(self.nv)
+
+    @property
+    def _imu(self) -> np.ndarray:
+        """Indices of the boxes' multipliers in a stage."""
+        return self.nu + self.nv + np.arange(self.nv)
+
+    def dummy_maxima(self, t: float, x) -> np.ndarray:
+        """``(N, nv)`` mask of stages sitting at a *maximum* in a dummy input, ``d2H/dv2 < 0``
+        (with the paper's cost ``d2H/dv2 = 2 mu``: a negative box multiplier), for the current
+        solution predicted from ``x`` at ``t``. These are the spurious stationary points of the
+        dummy-input form."""
+        if self.nv == 0:
+            return np.zeros((self._N, 0), dtype=bool)
+        t = float(t)
+        self.residual(t, x)  # fills the predicted states and costates of the current U
+        dtau = self.horizon(t) / self._N
+        hvv = np.zeros((self._N, self.nv))
+        for i, z in enumerate(self.stages):
+            self.problem.hvv(t + i * dtau, self._X[i], z, self._LMD[i + 1], self.p, hvv[i])
+        scale = max(1.0, float(np.abs(hvv).max()))
+        return hvv < -1e-9 * scale
+
+    def _reflect(self, mask: np.ndarray) -> None:
+        """Move the stages of ``mask`` to the other branch: dummy and multiplier change sign
+        (``C = 0`` and ``H_v = 0`` still hold; Newton or IPOPT then re-converge from there)."""
+        rows, cols = np.nonzero(mask)
+        Z = self.stages
+        Z[rows, self._iv[cols]] *= -1.0
+        Z[rows, self._imu[cols]] *= -1.0

@@ -216,41 +216,15 @@ class CGMRES(NMPCController):
             self._sync(t, x)
         return float(self.residual(t, x))
 
-    @property
-    def _iv(self) -> np.ndarray:
-        return self.nu + np.arange(self.problem.ocp.nv)
-
-    @property
-    def _imu(self) -> np.ndarray:
-        ocp = self.problem.ocp
-        return ocp.nu + ocp.nv + np.arange(ocp.nv)
-
     def _dummy_maxima(self) -> np.ndarray:
-        """``(N, nv)`` mask of stages sitting at a *maximum* in a dummy input: ``H_vv < 0``
-        (with the paper's cost, ``H_vv = 2 mu``: a negative box multiplier). These are the
-        spurious stationary points of the dummy-input form."""
-        ocp = self.problem.ocp
-        if ocp.nv == 0:
-            return np.zeros((self._N, 0), dtype=bool)
-        t, x = self._t_last, self._x_last
-        self.residual(t, x)  # fills the predicted states for the current U
-        T = self.horizon(t)
-        dtau = T / self._N
-        J = np.zeros((self.nuc, self.nuc))
-        hvv = np.zeros((self._N, ocp.nv))
-        iv = self._iv
-        for i, z in enumerate(self.stages):
-            self.problem.huu(t + i * dtau, self._X[i], z, self._LMD[i + 1], self.p, J)
-            hvv[i] = J[iv, iv]
-        scale = max(1.0, float(np.abs(hvv).max()))
-        return hvv < -1e-9 * scale
+        return self.dummy_maxima(self._t_last, self._x_last)
 
     def _newton(self, t: float, x: np.ndarray, tol: float, maxiter: int, safeguarded: bool) -> float:
         n = self._N * self.nuc
         k = min(n, max(self._kmax, 100))
         V, Hm, small = np.zeros((k + 1, n)), np.zeros((k + 1, k)), np.zeros((4, k + 1))
         core = self._core
-        iv, imu = self._iv, self._imu
+        iv = self._iv
         self._t_last, self._x_last = t, x
         r = self.residual(t, x)
         for _repair in range(self._N + 1):
@@ -277,13 +251,10 @@ class CGMRES(NMPCController):
                 else:
                     rn = self.residual(t, x)
                 r = rn
-            Z = self.stages
             wrong = self._dummy_maxima()
             if not wrong.any() or not np.isfinite(r):
                 break
-            rows, cols = np.nonzero(wrong)
-            Z[rows, iv[cols]] *= -1.0
-            Z[rows, imu[cols]] *= -1.0
+            self._reflect(wrong)
             r = self.residual(t, x)
         return r
 

@@ -263,6 +263,8 @@ class IpoptNMPC(NMPCController):
             raise TypeError(f"ipopt_options: expected a dict, got {type(ipopt_options).__name__}")
         super().__init__(problem, horizon, settings, params)
         self.zero_horizon_tol = float(zero_horizon_tol)
+        #: Re-solves after reflecting stages that IPOPT left at a maximum in a dummy input.
+        self.repair_attempts = 3
         self.nz = self.nu + self.nv
         user = {(k[6:] if str(k).startswith("ipopt.") else k): v for k, v in (ipopt_options or {}).items()}
         self.ipopt_options = {**_DEFAULT_IPOPT, **user}
@@ -374,6 +376,19 @@ class IpoptNMPC(NMPCController):
                 self._warm_start_from_U(t, x)  # X = x, lmd = phi_x(x) at every stage
             return st
         self._warm_start_from_U(t, x)
+        st = self._solve_nlp(t, T, x)
+        # IPOPT can stop at a spurious stationary point of the dummy-input form (stages at a
+        # maximum in a dummy input): reflect those stages onto the other branch and re-solve
+        for _ in range(self.repair_attempts):
+            wrong = self.dummy_maxima(t, x)
+            if not wrong.any():
+                break
+            self._reflect(wrong)
+            self._warm_start_from_U(t, x)
+            st = self._solve_nlp(t, T, x)
+        return st
+
+    def _solve_nlp(self, t: float, T: float, x: np.ndarray) -> dict:
         sol = self._solver(x0=self._w, p=np.concatenate([[t, T], x, self.p]), lam_g0=self._lam_g, lam_x0=self._lam_x,
                            lbg=0.0, ubg=0.0)
         st = self._solver.stats()
