@@ -157,42 +157,13 @@ def test_user_equality_constraint_and_time_dependence_agree_with_cgmres():
 
 
 # ---------------------------------------------------------------------- LQ vs Riccati
-A = np.array([[0.0, 1.0], [-0.5, -0.1]])
-B = np.array([[0.0], [1.0]])
-Q = np.diag([2.0, 1.0])
-R = np.array([[0.5]])
-S = np.diag([3.0, 0.5])
-T_LQ, N_LQ = 2.0, 20
-
-
-def lq_ocp():
-    ocp = smp.OCP("lq")
-    x1, x2 = ocp.states("x1 x2", units="m m/s")
-    (u,) = ocp.inputs("u", units="N")
-    ocp.dynamics = [A[0, 0] * x1 + A[0, 1] * x2 + B[0, 0] * u, A[1, 0] * x1 + A[1, 1] * x2 + B[1, 0] * u]
-    xv = [x1, x2]
-    ocp.stage_cost = sum(Q[i, i] * xv[i] ** 2 for i in range(2)) / 2 + R[0, 0] * u**2 / 2
-    ocp.terminal_cost = sum(S[i, i] * xv[i] ** 2 for i in range(2)) / 2
-    return ocp
+from lq_problem import N_LQ, T_LQ, lq_ocp  # noqa: E402 - shared with test_lq_riccati
+from lq_problem import riccati as _riccati  # noqa: E402
 
 
 def riccati(x0):
-    """Inputs, states and Riccati matrices of the Euler-discretised LQ problem."""
-    dtau = T_LQ / N_LQ
-    Ad, Bd, Qd, Rd = np.eye(2) + dtau * A, dtau * B, dtau * Q, dtau * R
-    P = [None] * (N_LQ + 1)
-    P[N_LQ] = S.copy()
-    K = [None] * N_LQ
-    for i in range(N_LQ - 1, -1, -1):
-        K[i] = np.linalg.solve(Rd + Bd.T @ P[i + 1] @ Bd, Bd.T @ P[i + 1] @ Ad)
-        P[i] = Qd + Ad.T @ P[i + 1] @ (Ad - Bd @ K[i])
-    x, us, xs = np.array(x0, float), [], [np.array(x0, float)]
-    for i in range(N_LQ):
-        u = -K[i] @ x
-        us.append(u[0])
-        x = Ad @ x + Bd @ u
-        xs.append(x)
-    return np.array(us), np.array(xs), P
+    us, xs, P, _ = _riccati(x0)
+    return us, xs, P
 
 
 def test_lq_equals_riccati():

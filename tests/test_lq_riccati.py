@@ -5,39 +5,14 @@ import numpy as np
 
 import spacempc as smp
 
-A = np.array([[0.0, 1.0], [-0.5, -0.1]])
-B = np.array([[0.0], [1.0]])
-Q = np.diag([2.0, 1.0])
-R = np.array([[0.5]])
-S = np.diag([3.0, 0.5])
-T, N = 2.0, 20
-
-
-def lq_ocp():
-    ocp = smp.OCP("lq")
-    x1, x2 = ocp.states("x1 x2", units="m m/s")
-    (u,) = ocp.inputs("u", units="N")
-    ocp.dynamics = [A[0, 0] * x1 + A[0, 1] * x2 + B[0, 0] * u, A[1, 0] * x1 + A[1, 1] * x2 + B[1, 0] * u]
-    xv = [x1, x2]
-    ocp.stage_cost = sum(Q[i, i] * xv[i] ** 2 for i in range(2)) / 2 + R[0, 0] * u**2 / 2
-    ocp.terminal_cost = sum(S[i, i] * xv[i] ** 2 for i in range(2)) / 2
-    return ocp
+from lq_problem import N_LQ as N
+from lq_problem import T_LQ as T
+from lq_problem import A, B, lq_ocp, riccati
 
 
 def riccati_inputs(x0):
-    dtau = T / N
-    Ad, Bd, Qd, Rd = np.eye(2) + dtau * A, dtau * B, dtau * Q, dtau * R
-    P = S.copy()
-    K = [None] * N
-    for i in range(N - 1, -1, -1):
-        K[i] = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-        P = Qd + Ad.T @ P @ (Ad - Bd @ K[i])
-    x, us = np.array(x0, float), []
-    for i in range(N):
-        u = -K[i] @ x
-        us.append(u[0])
-        x = Ad @ x + Bd @ u
-    return np.array(us), K[0]
+    us, _, _, K = riccati(x0)
+    return us, K[0]
 
 
 def test_converged_solution_equals_riccati():
