@@ -35,14 +35,15 @@ class CGMRES(NMPCController):
     * ``single``/``fd`` -- Ohtsuka's original: ``F(U, x, t)`` by one forward and one backward
       sweep, every Jacobian–vector product by a forward difference of ``F`` with step ``h``.
     * ``single``/``exact`` -- the same unknowns; the products are exact directional
-      derivatives (forward/backward sensitivity sweeps through generated second derivatives),
-      independent of ``h``.
+      derivatives (forward/backward sensitivity sweeps through generated directional-derivative
+      kernels), independent of ``h``.
     * ``multiple``/``fd`` and ``multiple``/``exact`` -- multiple shooting (Shimizu, Ohtsuka &
       Diehl 2009): states and costates are unknowns with their own residuals, driven to zero by
       the same continuation; they, the dummy inputs and the multipliers are condensed out
       stage by stage so GMRES runs over the inputs ``u`` only (``N * nu`` unknowns). In ``fd``
       the per-stage directional derivatives and the dummy/multiplier blocks are forward
-      differences of the first-order kernels; in ``exact`` they use the generated Jacobians.
+      differences of the first-order kernels; in ``exact`` they are the generated directional
+      derivatives and ``H_zz``. GMRES is right-preconditioned by each stage's condensed Hessian.
 
     ``update(t, x)`` first computes ``U'`` at ``(t, x)`` and advances the solution to
     ``U(t + dt) = U(t) + dt U'``, then returns the first input ``u_0`` of that *advanced*
