@@ -103,6 +103,15 @@ def _positive(value, name: str, allow_none: bool = False) -> float | None:
     return v
 
 
+def _within(a: np.ndarray, limit: float) -> bool:
+    """Every entry finite and ``|a_i| <= limit``; a plain loop, cheaper than numpy's ufuncs for
+    the few entries of a state or an input (this runs every sample)."""
+    for v in a.tolist():
+        if not abs(v) <= limit or v != v or abs(v) == math.inf:
+            return False
+    return True
+
+
 class Supervisor:
     """Wrap a controller: health checks per update, a safe fallback, recovery by re-initialising.
 
@@ -265,7 +274,7 @@ class Supervisor:
         st = self.stats
         st.reinitialised = False
         t = float(t)
-        if not (math.isfinite(t) and np.all(np.isfinite(x))):
+        if not (math.isfinite(t) and _within(x, math.inf)):
             u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
         else:
             u = None
@@ -312,7 +321,7 @@ class Supervisor:
         lim = self.value_limit
         if u.shape != (self.nu,):
             return None, f"update returned shape {u.shape}, expected ({self.nu},)"
-        if not np.all(np.isfinite(u)) or np.max(np.abs(u)) > lim:
+        if not _within(u, lim):
             return None, f"input u = {u.tolist()} is non-finite or beyond value_limit {lim:g}"
         umax = float(self._stat(inner, "solution_max", float("nan")))
         lmax = float(self._stat(inner, "costate_max", float("nan")))
