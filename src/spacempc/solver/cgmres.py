@@ -67,6 +67,8 @@ class CGMRES(NMPCController):
         self._multiple = settings.shooting == "multiple"
         self._mode = 0 if settings.derivatives == "exact" else 1
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
+        # one compiled entry per family, so each compiles only what it runs
+        self._update_linear = self._core.update_multiple if self._multiple else self._core.update_single_linear
         self._allocate(settings.N, settings.kmax)
 
     # ------------------------------------------------------------------ sizes
@@ -165,8 +167,8 @@ class CGMRES(NMPCController):
         if self._variant == "fd":
             self._core.update(t, x, U, dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs)
         else:
-            self._core.update_linear(t, x, U, dU, X, LMD, self._D, self.p, self._cfg, self._W, self._V, self._Hm,
-                                     self._vecs, self._small, self._xs, self._mode, int(self._multiple))
+            self._update_linear(t, x, U, dU, self._D, self.p, self._cfg, self._W, self._V, self._Hm, self._vecs,
+                                self._small, self._xs, X, LMD, self._mode)
 
     def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
@@ -282,9 +284,10 @@ class CGMRES(NMPCController):
                 float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
             )
         else:
-            res, k, umax, lmax, cmin, cfrac = self._core.update_linear(
-                float(t), x, self.U, self.dU, self.X, self.LMD, self._D, self.p, self._cfg, self._W,
-                self._V, self._Hm, self._vecs, self._small, self._xs, self._mode, int(self._multiple),
+            X, LMD = (self.X, self.LMD) if self._multiple else (self._X, self._LMD)
+            res, k, umax, lmax, cmin, cfrac = self._update_linear(
+                float(t), x, self.U, self.dU, self._D, self.p, self._cfg, self._W, self._V, self._Hm, self._vecs,
+                self._small, self._xs, X, LMD, self._mode,
             )
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")

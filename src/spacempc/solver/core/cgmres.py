@@ -205,126 +205,143 @@ def residual(t, x, U, p, cfg, X, LMD, vecs, xs):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def update_linear(t, x, U, dU, X, LMD, D, p, cfg, W, V, Hm, vecs, small, xs, mode, multiple):
-    """Advance ``U`` (and, for multiple shooting, ``X``, ``LMD``) from ``t`` to ``t + dt``.
+def krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, condense, h, D, tol):
+    """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v = sweep(v)`` (the
+    linearised conditions without forcing). With ``condense`` (multiple shooting) GMRES is
+    right-preconditioned by the stages' condensed Hessians: ``A P^-1 y = r``, ``delta = P^-1 y``.
+    Returns the Krylov vectors used."""
+    nk = r.shape[0]
+    kmax = V.shape[0] - 1
+    pv = vecs[0][:nk]
+    w = vecs[4][:nk]
+    beta = norm(r)
+    if not (beta > 0.0) or not math.isfinite(beta):
+        return 0
+    inv = 1.0 / beta
+    for i in range(nk):
+        V[0, i] = r[i] * inv
+    small[2, 0] = beta
+    m = 0
+    for k in range(kmax):
+        if condense:
+            apply_pinv(ws, V[k], pv)
+            sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, D[0], D[1], w)
+        else:
+            sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, D[0], D[1], w)
+        m = k + 1
+        if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
+            break
+    if condense:
+        for i in range(nk):
+            w[i] = 0.0
+        gmres_combine(V, Hm, small[2], m, small[3], w)
+        apply_pinv(ws, w, pv)
+        for i in range(nk):
+            du[i] += pv[i]
+    else:
+        gmres_combine(V, Hm, small[2], m, small[3], du)
+    return m
 
-    The continuation ``d/dt (optimality conditions) = -zeta (conditions)`` is linearised by
-    :func:`linear.sweep`: ``mode`` 0 exact (generated second derivatives), 1 finite differences.
-    Single shooting (``multiple == 0``) runs GMRES over all stage rows ``(u, v, mu)``; multiple
-    shooting carries independent ``X``, ``LMD`` and condenses the dummies and multipliers, so
-    GMRES runs over the inputs ``u`` only, right-preconditioned by the stages' condensed
-    Hessians. ``D`` is scratch ``(2, N + 1, NX)``, ``W`` the workspace of :func:`linear.carve`.
 
-    Returns ``(residual, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at
-    t, fraction of stages at a maximum in a dummy)``: the residual is ``||H_z||`` for single
-    shooting, and ``sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2)`` for
-    multiple shooting. A non-finite ``x`` returns NaNs with ``-1`` iterations and leaves the
-    unknowns untouched.
+@njit(cache=True, fastmath=FASTMATH)
+def update_single_linear(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode):
+    """Single shooting, continuation linearised by :func:`linear.sweep` (``mode`` 0: exact
+    directional derivatives, 1: finite differences): GMRES over every stage row ``(u, v, mu)``,
+    warm-started at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
+
+    Returns ``(||H_z||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t,
+    fraction of stages at a maximum in a dummy)``; a non-finite ``x`` returns NaNs with ``-1``
+    iterations and leaves ``U`` untouched.
     """
     if not all_finite(x):
         return math.nan, -1, math.nan, math.nan, math.nan, math.nan
-    T_f = cfg[0]
-    alpha = cfg[1]
-    h = cfg[2]
-    zeta = cfg[3]
-    dt = cfg[4]
-    tol = cfg[5]
+    h, zeta, dt = cfg[2], cfg[3], cfg[4]
     N = U.shape[0] // NUC
+    n = N * NUC
     ws, _ = carve(W, N)
-    RU, RX, RL, dZ = ws[2], ws[3], ws[4], ws[8]
-    T = horizon_length(t, T_f, alpha)
-    Tdot = horizon_rate(t, T_f, alpha)
-    condense = multiple != 0
-    cs = 1.0 if condense else 0.0
-    nk = N * NU if condense else N * NUC
-    dX = D[0]
-    dL = D[1]
-    if condense:
-        for j in range(NX):
-            X[0, j] = x[j]
-        base_values(t, T, U, X, LMD, p, ws, True)
-    else:
-        # single shooting: X, LMD follow from U; RX = RL = 0 stay zero (never written)
-        F_store(U, x, t, T, p, X, LMD, ws[0], ws[1], RU.reshape(N * NUC))
-        for j in range(NX):
-            ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
+    RU = ws[2].reshape(n)
+    T = horizon_length(t, cfg[0], cfg[1])
+    Tdot = horizon_rate(t, cfg[0], cfg[1])
+    # X, LMD follow from U: the residuals RX = RL of multiple shooting stay zero (never written)
+    F_store(U, x, t, T, p, X, LMD, ws[0], ws[1], RU)
+    for j in range(NX):
+        ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
     lmax = max_abs(LMD)
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
-    if condense:
-        condensation(t, T, U, X, LMD, p, ws, mode, h)
-    dx0 = xs[0]
-    zero = xs[1]
+    dx0, zero = xs[0], xs[1]
     f(t, x, U[0:NUC], p, dx0)
     for j in range(NX):
         zero[j] = 0.0
-    du = vecs[3][:nk]
-    if condense:
-        for i in range(N):
-            for k in range(NU):
-                du[i * NU + k] = dU[i * NUC + k]
-    else:
-        for i in range(nk):
-            du[i] = dU[i]
-    r = vecs[1][:nk]
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, r)
+    du, r = vecs[3], vecs[1]
+    for i in range(n):
+        du[i] = dU[i]
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, False, h, D[0], D[1], r)
+    for i in range(n):
+        r[i] = -r[i]
+    m = krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, False, h, D, cfg[5])
+    res2 = 0.0
+    for i in range(n):
+        res2 += RU[i] * RU[i]
+        dU[i] = du[i]
+        U[i] += dt * du[i]
+    return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode):
+    """Multiple shooting: advance ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt``.
+
+    The states and costates are unknowns with their own residuals; they, the dummy inputs and
+    the multipliers are condensed out stage by stage (:func:`linear.condensation`), so GMRES
+    runs over the inputs ``u`` only, right-preconditioned by the stages' condensed Hessians.
+    ``mode`` 0: exact directional derivatives, 1: finite differences.
+
+    Returns ``(sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2), Krylov vectors
+    used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t, fraction of stages at a maximum in a
+    dummy)``; a non-finite ``x`` returns NaNs with ``-1`` iterations and leaves the unknowns
+    untouched.
+    """
+    if not all_finite(x):
+        return math.nan, -1, math.nan, math.nan, math.nan, math.nan
+    h, zeta, dt = cfg[2], cfg[3], cfg[4]
+    N = U.shape[0] // NUC
+    nk = N * NU
+    ws, _ = carve(W, N)
+    RU, RX, RL, dZ = ws[2], ws[3], ws[4], ws[8]
+    T = horizon_length(t, cfg[0], cfg[1])
+    Tdot = horizon_rate(t, cfg[0], cfg[1])
+    for j in range(NX):
+        X[0, j] = x[j]
+    base_values(t, T, U, X, LMD, p, ws, True)
+    lmax = max_abs(LMD)
+    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
+    condensation(t, T, U, X, LMD, p, ws, mode, h)
+    dx0, zero = xs[0], xs[1]
+    f(t, x, U[0:NUC], p, dx0)
+    for j in range(NX):
+        zero[j] = 0.0
+    du, r, w = vecs[3][:nk], vecs[1][:nk], vecs[4][:nk]
+    for i in range(N):
+        for k in range(NU):
+            du[i * NU + k] = dU[i * NUC + k]
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], r)
     for i in range(nk):
         r[i] = -r[i]
-    # GMRES(kmax) on A v = sweep(v; no forcing), warm-started at the previous rate; multiple
-    # shooting is right-preconditioned by the stages' condensed Hessians (A P^-1 y = r, x = P^-1 y)
-    kmax = V.shape[0] - 1
-    pv = vecs[0][:nk]
-    cg = small[0]
-    sn = small[1]
-    g = small[2]
-    y = small[3]
-    w = vecs[4][:nk]
-    beta = norm(r)
-    m = 0
-    if beta > 0.0 and math.isfinite(beta):
-        inv = 1.0 / beta
-        for i in range(nk):
-            V[0, i] = r[i] * inv
-        g[0] = beta
-        for k in range(kmax):
-            if condense:
-                apply_pinv(ws, V[k], pv)
-                sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
-            else:
-                sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
-            m = k + 1
-            if arnoldi_givens(V, Hm, cg, sn, g, k, w, tol * beta):
-                break
-        if condense:
-            for i in range(nk):
-                w[i] = 0.0
-            gmres_combine(V, Hm, g, m, y, w)
-            apply_pinv(ws, w, pv)
-            for i in range(nk):
-                du[i] += pv[i]
-        else:
-            gmres_combine(V, Hm, g, m, y, du)
+    m = krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, True, h, D, cfg[5])
+    # the rates of every unknown (w, X, LMD) along the solved input rate
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], w)
     res2 = 0.0
-    if condense:
-        # the rates of every unknown (w, X, LMD) along the solved input rate
-        sweep(du, dx0, 1.0, Tdot, T, 1.0, cs, zeta, t, U, X, LMD, p, ws, mode, condense, h, dX, dL, w)
-        for i in range(N):
-            for k in range(NUC):
-                dU[i * NUC + k] = dZ[i, k]
-    else:
-        for i in range(nk):
-            dU[i] = du[i]
     for i in range(N):
         for k in range(NUC):
             res2 += RU[i, k] * RU[i, k]
-            U[i * NUC + k] += dt * dU[i * NUC + k]
-    if condense:
-        for i in range(N):
-            for j in range(NX):
-                res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
-        for i in range(N + 1):
-            for j in range(NX):
-                X[i, j] += dt * dX[i, j]
-                LMD[i, j] += dt * dL[i, j]
+            dU[i * NUC + k] = dZ[i, k]
+            U[i * NUC + k] += dt * dZ[i, k]
+        for j in range(NX):
+            res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
+    for i in range(N + 1):
+        for j in range(NX):
+            X[i, j] += dt * D[0, i, j]
+            LMD[i, j] += dt * D[1, i, j]
     return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
 
 
