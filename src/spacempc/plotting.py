@@ -141,17 +141,22 @@ def plot_u_mpc(result) -> Figure:
     return fig
 
 
+def _thrust_panel(ax, result, tt, i, lw):
+    """Thruster ``i``'s applied force as a filled step trace over the times ``tt`` (s)."""
+    y = result.u_profile[:, i]
+    y = np.append(y, y[-1]) if y.size else y
+    ax.step(tt, y, where="post", color=f"C{i}", lw=lw)
+    ax.fill_between(tt, y, step="post", color=f"C{i}", alpha=0.25)
+    ax.set_ylabel(f"{result.input_names[i]} ({_unit(result.input_units[i], 'N')})")
+
+
 def plot_actuator(result) -> Figure:
     """Forces actually applied (ON-OFF actuator response), one panel per thruster (Fig. 6 / 10)."""
     fig, axes = _new_figure(result.nu, figsize=(7.0, 1.2 + 1.8 * result.nu))
     tp = result.t_profile
     tt = np.append(tp, result.t_final) if tp.size else tp
     for i, ax in enumerate(axes):
-        y = result.u_profile[:, i]
-        y = np.append(y, y[-1]) if y.size else y
-        ax.step(tt, y, where="post", color=f"C{i}", lw=0.9)
-        ax.fill_between(tt, y, step="post", color=f"C{i}", alpha=0.25)
-        ax.set_ylabel(f"{result.input_names[i]} ({_unit(result.input_units[i], 'N')})")
+        _thrust_panel(ax, result, tt, i, lw=0.9)
         ax.grid(True, alpha=0.3)
         ax.set_title(_input_label(result, i), fontsize="small", loc="left")
     axes[-1].set_xlabel("time t (s)")
@@ -259,11 +264,7 @@ def plot_actuator_comparison(result_a, result_b, labels=("paper deadband", "reme
         for i in range(nu):
             ax = axes[i, col]
             if i < res.nu:
-                y = res.u_profile[:, i]
-                y = np.append(y, y[-1]) if y.size else y
-                ax.step(tt, y, where="post", color=f"C{i}", lw=0.7)
-                ax.fill_between(tt, y, step="post", color=f"C{i}", alpha=0.25)
-                ax.set_ylabel(f"{res.input_names[i]} ({_unit(res.input_units[i], 'N')})")
+                _thrust_panel(ax, res, tt, i, lw=0.7)
             ax.grid(True, alpha=0.3)
             if i == 0:
                 ax.set_title(label + extra, fontsize="small")

@@ -19,7 +19,25 @@ from numba import njit
 
 from .._jit import FASTMATH
 
-__all__ = ["gmres", "arnoldi_givens", "gmres_combine"]
+__all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def gmres_start(r, V, g):
+    """``V[0] = r / ||r||``, ``g[0] = ||r||``; returns ``beta = ||r||``, or 0 when ``r`` is zero
+    (the initial guess already solves the system) or not finite (nothing to iterate on)."""
+    n = r.shape[0]
+    s = 0.0
+    for i in range(n):
+        s += r[i] * r[i]
+    beta = math.sqrt(s)
+    if not (beta > 0.0) or not math.isfinite(beta):
+        return 0.0
+    inv = 1.0 / beta
+    for i in range(n):
+        V[0, i] = r[i] * inv
+    g[0] = beta
+    return beta
 
 
 @njit(cache=True, fastmath=FASTMATH)

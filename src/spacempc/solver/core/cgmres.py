@@ -12,7 +12,7 @@ from numba import njit
 
 from spacempc._jit import FASTMATH
 
-from spacempc.solver.gmres import arnoldi_givens, gmres_combine
+from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
 from .linear import apply_pinv, base_values, carve, condensation, sweep
 from .problem import NU, NUC, NV, NX, f, hvv
@@ -102,13 +102,9 @@ def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, V, Hm, vecs, small, fbu
     sn = small[1]
     g = small[2]
     y = small[3]
-    beta = norm(r)
-    if not (beta > 0.0) or not math.isfinite(beta):
+    beta = gmres_start(r, V, g)
+    if beta == 0.0:
         return 0
-    inv = 1.0 / beta
-    for i in range(n):
-        V[0, i] = r[i] * inv
-    g[0] = beta
     m = 0
     inv_h = 1.0 / h
     for k in range(kmax):
@@ -214,13 +210,9 @@ def krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LM
     kmax = V.shape[0] - 1
     pv = vecs[0][:nk]
     w = vecs[4][:nk]
-    beta = norm(r)
-    if not (beta > 0.0) or not math.isfinite(beta):
+    beta = gmres_start(r, V, small[2])
+    if beta == 0.0:
         return 0
-    inv = 1.0 / beta
-    for i in range(nk):
-        V[0, i] = r[i] * inv
-    small[2, 0] = beta
     m = 0
     for k in range(kmax):
         if condense:
