@@ -9,6 +9,7 @@ __all__ = ["SolverSettings"]
 
 _SHOOTING = ("single", "multiple")
 _DERIVATIVES = ("fd", "exact")
+_INPUT_TIMING = ("current", "advanced")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,17 @@ class SolverSettings:
         Shooting variant (default "single").
     derivatives : {"fd", "exact"}
         Directional derivatives by forward differences or exact sensitivity sweeps.
+    input_timing : {"current", "advanced"}
+        Which input ``update(t, x)`` returns, to hold over ``[t, t + dt)`` (default
+        ``"current"``):
+
+        * ``"current"`` -- ``u_0`` of ``U(t)``, the solution held *before* this update's advance
+          (computed by the previous update from ``x(t - dt)``). This is Ohtsuka's (2004) loop
+          and autogenu's (``uopt()[0]`` read before ``update(t, x)``): the input applied at ``t``
+          never waits for the computation that uses ``x(t)``, as on a real-time computer.
+        * ``"advanced"`` -- ``u_0`` of ``U(t + dt) = U(t) + dt U'``, the solution advanced with
+          the measurement ``x(t)``: the input planned for ``t + dt``, applied one sample early,
+          as if the update took no time. spacempc's behaviour before version 0.2.
 
     Examples
     --------
@@ -55,11 +67,12 @@ class SolverSettings:
     breakdown_tol: float = 1e-14
     shooting: str = "single"
     derivatives: str = "fd"
+    input_timing: str = "current"
 
     def __post_init__(self):
         for fld in fields(self):
             v = getattr(self, fld.name)
-            if fld.name in ("shooting", "derivatives"):
+            if fld.name in ("shooting", "derivatives", "input_timing"):
                 continue
             if fld.name == "zeta" and v is None:
                 continue
@@ -81,6 +94,8 @@ class SolverSettings:
             raise ValueError(f"SolverSettings.shooting: expected one of {_SHOOTING}, got {self.shooting!r}")
         if self.derivatives not in _DERIVATIVES:
             raise ValueError(f"SolverSettings.derivatives: expected one of {_DERIVATIVES}, got {self.derivatives!r}")
+        if self.input_timing not in _INPUT_TIMING:
+            raise ValueError(f"SolverSettings.input_timing: expected one of {_INPUT_TIMING}, got {self.input_timing!r}")
 
     @property
     def zeta_value(self) -> float:

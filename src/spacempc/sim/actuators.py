@@ -743,8 +743,12 @@ class SignedToPair:
         """The wrapped controller's event log (e.g. a :class:`~spacempc.solver.supervisor.Supervisor`'s)."""
         return getattr(self.inner, "events", None)
 
-    def init(self, t, x):
-        return self.inner.init(t, x)
+    def init(self, t, x, **kwargs):
+        return self.inner.init(t, x, **kwargs)
+
+    @property
+    def initialised(self) -> bool:
+        return bool(getattr(self.inner, "initialised", True))
 
     def update(self, t, x) -> np.ndarray:
         u = float(np.asarray(self.inner.update(t, x), dtype=float).reshape(-1)[0])

@@ -34,12 +34,14 @@ def _stat(stats, name: str, default):
 
 
 def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0, x_target=None,
-             meta: dict | None = None, stop_on_failure: bool = True) -> Result:
+             meta: dict | None = None, stop_on_failure: bool = True, *, initialise: bool = True,
+             z0=None, init_solve: bool | None = None) -> Result:
     """Run the closed loop for ``duration_s`` seconds and record every sample.
 
-    The sample time is ``controller.dt``. The loop first calls ``actuator.reset()`` and
-    ``controller.init(t0, x0)`` (always: a controller is re-initialised at the start of each run),
-    then for each sample ``k = 0 .. n-1`` with ``t_k = t0 + k dt``:
+    The sample time is ``controller.dt``. The loop first calls ``actuator.reset()`` and, unless
+    ``initialise=False``, ``controller.init(t0, x0, z0=z0, solve=init_solve)`` (``z0`` and
+    ``solve`` are passed only when given), then for each sample ``k = 0 .. n-1`` with
+    ``t_k = t0 + k dt``:
 
     0. (once) ``plant.reset()`` if the plant has one (clears fault memories such as delay lines
        and noise generators, :mod:`spacempc.sim.faults`);
@@ -75,6 +77,17 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         ``duration_s``, ``n_requested``, ``completed``, ``status``, ``x_target``, and (unless
         given) ``controller``, ``actuator``, ``plant`` descriptions and the actuator's
         ``deadband_N`` if it has one.
+    initialise : bool, default True
+        Initialise the controller at ``(t0, x0)`` first. ``False`` runs the controller as it is:
+        set its initial guess yourself beforehand (``controller.init(t0, x0, z0=..., solve=...)``
+        or :meth:`spacempc.solver.CGMRES.set_solution`); a controller that reports
+        ``initialised = False`` is refused.
+    z0 : array_like, shape (nuc,), optional
+        Starting stage ``(u, v, mu)`` of the controller's zero-horizon Newton initialisation
+        (default: the controller's own, the box centres).
+    init_solve : bool, optional
+        Also converge the full-horizon problem at ``(t0, x0)`` in ``init`` (default: the
+        controller's own choice; CGMRES solves only when the horizon is not zero at ``t0``).
     stop_on_failure : bool, default True
         If the controller returns a non-finite input or the plant state becomes non-finite, stop
         and return the samples so far with ``meta["completed"] = False`` and ``meta["status"]``
@@ -147,7 +160,16 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         actuator.reset()
     if callable(getattr(plant, "reset", None)):
         plant.reset()  # fault memories: delay lines, noise generators
-    controller.init(t0, x.copy())
+    if initialise:
+        kwargs = {}
+        if z0 is not None:
+            kwargs["z0"] = z0
+        if init_solve is not None:
+            kwargs["solve"] = bool(init_solve)
+        controller.init(t0, x.copy(), **kwargs)
+    elif getattr(controller, "initialised", True) is False:
+        raise ValueError("controller: initialise=False needs an initialised controller "
+                         "(call controller.init(t0, x0, ...) or controller.set_solution(...) first)")
     k_done = 0
     for k in range(n):
         t = ts[k]

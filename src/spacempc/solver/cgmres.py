@@ -45,10 +45,12 @@ class CGMRES(NMPCController):
       differences of the first-order kernels; in ``exact`` they are the generated directional
       derivatives and ``H_zz``. GMRES is right-preconditioned by each stage's condensed Hessian.
 
-    ``update(t, x)`` first computes ``U'`` at ``(t, x)`` and advances the solution to
-    ``U(t + dt) = U(t) + dt U'``, then returns the first input ``u_0`` of that *advanced*
-    solution: the input to hold over ``[t, t + dt)`` (the same convention as autogenu).
-    ``stats.residual`` is ``||F||`` of the solution held at ``t``, before the advance.
+    ``update(t, x)`` computes ``U'`` at ``(t, x)`` and advances the solution to
+    ``U(t + dt) = U(t) + dt U'``. It returns the input to hold over ``[t, t + dt)``, chosen by
+    ``settings.input_timing``: ``"current"`` (default) -- ``u_0`` of ``U(t)``, the solution
+    held *before* the advance, as in Ohtsuka (2004) and autogenu; ``"advanced"`` -- ``u_0`` of
+    the advanced ``U(t + dt)``. ``stats.residual`` is the optimality residual of the solution
+    held at ``t``, before the advance (see :class:`~spacempc.solver.base.UpdateStats`).
 
     Examples
     --------
@@ -69,6 +71,7 @@ class CGMRES(NMPCController):
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
         # one compiled entry per family, so each compiles only what it runs
         self._update_linear = self._core.update_multiple if self._multiple else self._core.update_single_linear
+        self._advanced = settings.input_timing == "advanced"
         self._allocate(settings.N, settings.kmax)
 
     # ------------------------------------------------------------------ sizes
@@ -155,6 +158,60 @@ class CGMRES(NMPCController):
         self._t_last, self._x_last = float(t), x.copy()
         if solve is None:
             solve = self.horizon(float(t)) > 0.0
+        if solve:
+            self.solve(t, x)
+        elif self._multiple:
+            self._sync(t, x)
+
+    def set_solution(self, t: float, x, U, dU=None, solve: bool = False) -> None:
+        """Set the solution held at ``(t, x)`` explicitly: the initial guess of a run, without the
+        zero-horizon Newton initialisation of :meth:`init`.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : array_like, shape (nx,)
+            State at ``t`` (multiple shooting predicts its state and costate unknowns from it).
+        U : array_like, shape (nuc,), (N, nuc) or (N * nuc,)
+            Stages ``(u, v, mu)``: one stage (copied to all ``N``) or all of them, in the layout
+            of :attr:`stages` (inputs, then the boxes' dummy inputs, then their multipliers).
+        dU : array_like, optional
+            Its rate ``U'`` (same shapes; default zero), the warm start of the first GMRES.
+        solve : bool, default False
+            Then converge ``F(U, x, t) = 0`` by Newton–GMRES (:meth:`solve`) from it.
+
+        Examples
+        --------
+        >>> import numpy as np, spacempc as smp
+        >>> ctrl = smp.CGMRES(smp.models.rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10))
+        >>> ctrl.set_solution(0.0, [0.0, 0.0], ctrl.stages.shape[1] * [1.0])
+        >>> ctrl.stages.shape, ctrl.initialised
+        ((10, 6), True)
+        """
+        x = self._check_x(x, finite=True)
+        n = self._N * self.nuc
+
+        def layout(A, name):
+            A = np.asarray(A, dtype=float)
+            if A.shape == (self.nuc,):
+                A = np.tile(A, self._N)
+            elif A.shape in ((self._N, self.nuc), (n,)):
+                A = A.reshape(n)
+            else:
+                raise ValueError(f"{name}: expected shape ({self.nuc},), ({self._N}, {self.nuc}) or ({n},) "
+                                 f"(stages u, v, mu), got {A.shape}")
+            if not np.all(np.isfinite(A)):
+                raise ValueError(f"{name}: expected finite values, got {A.tolist()}")
+            return A
+
+        U = layout(U, "U")
+        dU = np.zeros(n) if dU is None else layout(dU, "dU")
+        self.U[:] = U
+        self.dU[:] = dU
+        self.initialised = True
+        self._warm_up(float(t), x)
+        self._t_last, self._x_last = float(t), x.copy()
         if solve:
             self.solve(t, x)
         elif self._multiple:
@@ -267,7 +324,9 @@ class CGMRES(NMPCController):
         Returns
         -------
         ndarray, shape (nu,)
-            ``u_0`` of ``U(t + dt)`` (continuous MPC output), to hold over ``[t, t + dt)``.
+            The continuous MPC output to hold over ``[t, t + dt)``: ``u_0`` of ``U(t)`` (the
+            solution before this update's advance) with ``settings.input_timing = "current"``,
+            ``u_0`` of the advanced ``U(t + dt)`` with ``"advanced"``.
 
         Raises
         ------
@@ -279,6 +338,7 @@ class CGMRES(NMPCController):
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.nx,):
             self._check_x(x)
+        u = self.U[: self.nu].copy()  # u_0 of U(t), before the advance
         if self._variant == "fd":
             res, k, umax, lmax, cmin, cfrac = self._core.update(
                 float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
@@ -291,7 +351,8 @@ class CGMRES(NMPCController):
             )
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
-        u = self.U[: self.nu].copy()
+        if self._advanced:
+            u = self.U[: self.nu].copy()  # u_0 of U(t + dt)
         self._t_last, self._x_last = t, x
         st = self.stats
         st.residual = res

@@ -433,6 +433,7 @@ class IpoptNMPC(NMPCController):
         self.initialised = True
         if solve and not self._is_zero_horizon(float(self.horizon(t))):
             self._solve(t, x)
+        self._t_plan = t
 
     def solve(self, t: float, x) -> float:
         """Solve the OCP at ``(t, x)`` from the current solution; returns ``||F||`` (no stats)."""
@@ -448,10 +449,14 @@ class IpoptNMPC(NMPCController):
         Returns
         -------
         ndarray, shape (nu,)
-            ``u_0`` of the converged solution for the measured state ``x`` at time ``t``, to
-            hold over ``[t, t + dt)`` (CGMRES returns ``u_0`` of its prediction ``U(t + dt)``).
-            If IPOPT fails, the best finite iterate is kept (status ``"degraded"``); if none is
-            finite, the previous solution is kept (status ``"failed"``).
+            The input to hold over ``[t, t + dt)``, by ``settings.input_timing`` as for
+            :class:`~spacempc.solver.CGMRES`: ``"advanced"`` -- ``u_0`` of the solution just
+            converged for the measured ``x`` at ``t`` (exact NMPC without computational delay);
+            ``"current"`` -- the input that the solution held before this update (converged at
+            the previous sample) plans for time ``t``, i.e. one sample of computational delay,
+            like C/GMRES's ``u_0`` of ``U(t)``. If IPOPT fails, the best finite iterate is kept
+            (status ``"degraded"``); if none is finite, the previous solution is kept (status
+            ``"failed"``).
         """
         tic = time.perf_counter()
         if not self.initialised:
@@ -459,22 +464,31 @@ class IpoptNMPC(NMPCController):
         t = float(t)
         x = self._check_x(x, finite=True)
         U_prev = self.U.copy()
+        u_planned = self._planned_input(t)
         st = self._solve(t, x)
         res = self.residual(t, x)
         s = self.stats
         s.iterations = int(st.get("iter_count", -1))
         if not np.isfinite(res):
-            self.U[:] = U_prev
+            self.U[:] = U_prev  # the plan held before stays the plan
             s.status = STATUS_FAILED
-        elif st.get("success"):
-            s.status = STATUS_OK
         else:
-            s.status = STATUS_DEGRADED
+            self._t_plan = t
+            s.status = STATUS_OK if st.get("success") else STATUS_DEGRADED
         s.residual = res
-        u = self.U[: self.nu].copy()
+        u = u_planned if self.settings.input_timing == "current" else self.U[: self.nu].copy()
         s.update_time_s = time.perf_counter() - tic
         self.ipopt_stats = st
         return u
+
+    def _planned_input(self, t: float) -> np.ndarray:
+        """The input that the solution held now (converged at ``self._t_plan``) plans for ``t``:
+        its stage covering ``t`` (piecewise constant over each step of ``T / N``)."""
+        t_plan = getattr(self, "_t_plan", t)
+        dtau = float(self.horizon(t_plan)) / self._N
+        j = int((t - t_plan) / dtau + 1e-9) if dtau > 0.0 else 0
+        j = min(max(j, 0), self._N - 1)
+        return self.U[j * self.nuc: j * self.nuc + self.nu].copy()
 
     # ------------------------------------------------------------------ views
     @property

@@ -20,7 +20,9 @@ space hold only the inputs ``u``.
 
 ``mode`` 0 (exact) calls the generated directional-derivative kernels (``f_dir``,
 ``hxhu_dir``, ``phix_dir``); ``mode`` 1 (finite differences) re-evaluates the first-order
-kernels at the base point moved by ``h`` along the direction.
+kernels at the base point moved along the direction by ``h``, the step scaled up for
+directions smaller than 1 (:func:`fd_step`), so that a tiny direction still moves the base
+point by more than its rounding unit.
 """
 
 import math
@@ -112,6 +114,35 @@ def invert_small(M, out, n):
                         M[r, j] -= fac * M[c, j]
                         out[r, j] -= fac * out[c, j]
     return True
+
+
+@njit(cache=True, inline="always")
+def fd_step(h, a, b, c, d, s0):
+    """Forward-difference step along the direction made of ``a, b, c, d`` (vectors) and ``s0``
+    (a scalar): ``h / max|direction|`` for a direction whose entries are all below 1, so that
+    its largest entry moves the base point by ``h``; ``h`` itself for larger (or zero)
+    directions. Unscaled steps along the tiny preconditioned directions of multiple shooting
+    (``P^-1 v``, ``~ v^2 / (mu r^2)`` near an active bound) moved the base point by less than
+    its rounding unit at ``h <= 2e-8``, and the products were garbage. Large directions keep
+    the plain step: their costate entries (~1e3) would otherwise shrink the step of the state
+    and input entries below their rounding unit, and ``H`` is linear in the costates, so the
+    large step costs no truncation error there."""
+    m = abs(s0)
+    for j in range(a.shape[0]):
+        if abs(a[j]) > m:
+            m = abs(a[j])
+    for j in range(b.shape[0]):
+        if abs(b[j]) > m:
+            m = abs(b[j])
+    for j in range(c.shape[0]):
+        if abs(c[j]) > m:
+            m = abs(c[j])
+    for j in range(d.shape[0]):
+        if abs(d[j]) > m:
+            m = abs(d[j])
+    if 0.0 < m < 1.0:
+        return h / m
+    return h
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -210,7 +241,6 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     N = FI.shape[0]
     dtau = T / N
     ddtau = s * Tdot / N
-    inv_h = 1.0 / h
     for j in range(NX):
         dX[0, j] = dx0[j]
         zx[j] = 0.0
@@ -227,13 +257,15 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
                 if mode == 0:
                     hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], zx, tx2, tz1)
                 else:
+                    e = fd_step(h, dX[i], dZ[i], zx, zx, tdot)
                     for j in range(NX):
-                        tx0[j] = X[i, j] + h * dX[i, j]
+                        tx0[j] = X[i, j] + e * dX[i, j]
                     for k in range(NUC):
-                        tz0[k] = z[k] + h * dZ[i, k]
-                    hu(ti + h * tdot, tx0, tz0, LMD[i + 1], p, tz1)
+                        tz0[k] = z[k] + e * dZ[i, k]
+                    hu(ti + e * tdot, tx0, tz0, LMD[i + 1], p, tz1)
+                    inv_e = 1.0 / e
                     for k in range(NUC):
-                        tz1[k] = (tz1[k] - RU[i, k]) * inv_h
+                        tz1[k] = (tz1[k] - RU[i, k]) * inv_e
                 for a in range(NW):
                     tw[a] = -(cu * zeta * RU[i, NU + a] + tz1[NU + a])
                 for a in range(NW):
@@ -247,13 +279,15 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
         if mode == 0:
             f_dir(ti, X[i], z, p, tdot, dX[i], dZ[i], tx1)
         else:
+            e = fd_step(h, dX[i], dZ[i], zx, zx, tdot)
             for j in range(NX):
-                tx0[j] = X[i, j] + h * dX[i, j]
+                tx0[j] = X[i, j] + e * dX[i, j]
             for k in range(NUC):
-                tz0[k] = z[k] + h * dZ[i, k]
-            f(ti + h * tdot, tx0, tz0, p, tx1)
+                tz0[k] = z[k] + e * dZ[i, k]
+            f(ti + e * tdot, tx0, tz0, p, tx1)
+            inv_e = 1.0 / e
             for j in range(NX):
-                tx1[j] = (tx1[j] - FI[i, j]) * inv_h
+                tx1[j] = (tx1[j] - FI[i, j]) * inv_e
         for j in range(NX):
             dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j] + cs * zeta * RX[i, j]
     # ---------------------------------------------------------------- backward
@@ -261,11 +295,13 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     if mode == 0:
         phix_dir(t + T, X[N], p, tdotN, dX[N], tx1)
     else:
+        e = fd_step(h, dX[N], zx, zx, zx, tdotN)
         for j in range(NX):
-            tx0[j] = X[N, j] + h * dX[N, j]
-        phix(t + T + h * tdotN, tx0, p, tx1)
+            tx0[j] = X[N, j] + e * dX[N, j]
+        phix(t + T + e * tdotN, tx0, p, tx1)
+        inv_e = 1.0 / e
         for j in range(NX):
-            tx1[j] = (tx1[j] - PX[j]) * inv_h
+            tx1[j] = (tx1[j] - PX[j]) * inv_e
     for j in range(NX):
         dL[N, j] = tx1[j] + cs * zeta * RL[N, j]
     nout = NU if condense else NUC
@@ -276,16 +312,18 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
         if mode == 0:
             hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], dL[i + 1], tx2, tz1)
         else:
+            e = fd_step(h, dX[i], dZ[i], dL[i + 1], zx, tdot)
             for j in range(NX):
-                tx0[j] = X[i, j] + h * dX[i, j]
-                tx1[j] = LMD[i + 1, j] + h * dL[i + 1, j]
+                tx0[j] = X[i, j] + e * dX[i, j]
+                tx1[j] = LMD[i + 1, j] + e * dL[i + 1, j]
             for k in range(NUC):
-                tz0[k] = z[k] + h * dZ[i, k]
-            hxhu(ti + h * tdot, tx0, tz0, tx1, p, tx2, tz1)
+                tz0[k] = z[k] + e * dZ[i, k]
+            hxhu(ti + e * tdot, tx0, tz0, tx1, p, tx2, tz1)
+            inv_e = 1.0 / e
             for j in range(NX):
-                tx2[j] = (tx2[j] - HXI[i, j]) * inv_h
+                tx2[j] = (tx2[j] - HXI[i, j]) * inv_e
             for k in range(NUC):
-                tz1[k] = (tz1[k] - RU[i, k]) * inv_h
+                tz1[k] = (tz1[k] - RU[i, k]) * inv_e
         for k in range(nout):
             out[i * nout + k] = tz1[k] + cu * zeta * RU[i, k]
         for j in range(NX):
