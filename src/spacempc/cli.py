@@ -107,6 +107,20 @@ def _print_metrics(name: str, metrics: dict, out=None) -> None:
         print(f"  {k:<22} {_fmt(metrics[k])}", file=out)
 
 
+def _warn_if_not_clean(name: str, metrics: dict, out=None) -> None:
+    """One warning line on stderr when a run was not clean (degraded or failed samples, or an
+    incomplete run): the headline numbers above it are then not the solver's best."""
+    if metrics.get("clean", True):
+        return
+    out = sys.stderr if out is None else out
+    n = metrics.get("n_samples", "?")
+    parts = [f"{metrics.get('n_degraded', 0)} degraded", f"{metrics.get('n_failed', 0)} failed"]
+    if metrics.get("completed") is False:
+        parts.append("the run stopped early")
+    print(f"spacempc: warning: {name}: run not clean: {', '.join(parts)} of {n} samples "
+          f"(column 'status' of trajectory.csv)", file=out)
+
+
 # ----------------------------------------------------------------------------------------------
 # Commands
 # ----------------------------------------------------------------------------------------------
@@ -122,6 +136,7 @@ def _configure_run(p):
 def _cmd_run(args) -> int:
     metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures)
     _print_metrics(str(args.scenario), metrics)
+    _warn_if_not_clean(str(args.scenario), metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -137,6 +152,7 @@ def _cmd_reproduce(args) -> int:
     summary = sc.reproduce(args.out, args.overrides, figures=args.figures)
     for name, metrics in summary.items():
         _print_metrics(name, metrics)
+        _warn_if_not_clean(name, metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
 

@@ -325,6 +325,9 @@ _SCHEMA: dict[str, tuple[_Field, ...]] = {
         _Field("shooting", "str", "single", choices=("single", "multiple"), doc="shooting variant"),
         _Field("derivatives", "str", "fd", choices=("fd", "exact"),
                doc="Jacobian-vector products: forward differences or exact directional derivatives"),
+        _Field("input_timing", "str", "current", choices=("current", "advanced"),
+               doc='input held over [t, t + dt): "current" = u_0 of U(t) before the update\'s advance '
+                   '(Ohtsuka, autogenu), "advanced" = u_0 of U(t + dt)'),
         _Field("newton_tol", "float", 1e-10, unit="-", lo=0.0, lo_strict=True,
                doc="tolerance of the zero-horizon Newton initialisation"),
         _Field("newton_maxiter", "int", 50, lo=1, doc="iterations of the initial Newton solve"),
@@ -500,6 +503,7 @@ class Solver:
     h: float
     shooting: str
     derivatives: str
+    input_timing: str
     newton_tol: float
     newton_maxiter: int
 
@@ -1293,6 +1297,7 @@ def build_settings(scenario: Scenario):
         newton_maxiter=s.newton_maxiter,
         shooting=s.shooting,
         derivatives=s.derivatives,
+        input_timing=s.input_timing,
     )
 
 

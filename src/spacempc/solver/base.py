@@ -28,7 +28,17 @@ class UpdateStats:
     Attributes
     ----------
     residual : float
-        ``||F(U(t), x(t), t)||``, the optimality residual of the solution held at ``t``.
+        The optimality residual of the solution held at ``t`` (before the update's advance).
+        Its definition follows the unknowns of the variant:
+
+        * single shooting (C/GMRES, IPOPT): ``||F(U(t), x(t), t)||``, the stacked ``H_z`` of
+          every stage along the states and costates predicted from ``U``;
+        * multiple shooting: ``sqrt(||H_z||^2 + ||r_x||^2 + ||r_lmd||^2)``, where ``r_x`` and
+          ``r_lmd`` are the residuals of the state and costate equations of its independent
+          state and costate unknowns (``X[i] + dtau f_i - X[i+1]`` and
+          ``LMD[i+1] + dtau H_x,i - LMD[i]``, with ``X[0] = x(t)``, ``LMD[N] = phi_x``). It equals
+          ``||F||`` only when those vanish; :meth:`NMPCController.residual` gives ``||F||`` of
+          the inputs alone in every variant.
     iterations : int
         GMRES iterations (Krylov vectors) used, or the NLP solver's iterations.
     update_time_s : float
