@@ -294,7 +294,7 @@ import os  # noqa: E402  (used above)
 # Fuzz: whole documents, not only --set
 # ----------------------------------------------------------------------------------------------
 
-_KEYS = {s: [f.name for f in fields] for s, fields in sc._SCHEMA.items()}
+_KEYS = {s: list(dict.fromkeys(k.name for k in sc.section_keys(s))) for s in sc.SECTIONS}
 _scalars = st.one_of(
     st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12), st.sampled_from(["rigid", "chain", "onoff", "ideal", "1/dt", "off", "hold", "none"]),

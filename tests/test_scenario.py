@@ -417,7 +417,7 @@ def test_build_rejects_non_scenario():
 # Fuzz: the --set parser gives a valid scenario or one clean ScenarioError
 # ----------------------------------------------------------------------------------------------
 
-_KEYS = [f"{s}.{f.name}" for s, fields in sc._SCHEMA.items() for f in fields]
+_KEYS = list(dict.fromkeys(k.dotted for k in sc.all_keys()))
 _values = st.one_of(
     st.text(max_size=30),
     st.integers().map(str),

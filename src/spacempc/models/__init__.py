@@ -1,9 +1,13 @@
-"""Model builders: each returns an :class:`~spacempc.ocp.OCP` with the paper's defaults."""
+"""Model builders: each returns an :class:`~spacempc.ocp.OCP` with the paper's defaults, and each
+module exports one :class:`~spacempc.models.spec.ModelSpec` (registered in :data:`SPECS`)."""
 
+from . import chain, rigid
 from .chain import flexible_chain
 from .rigid import rigid_body
+from .spec import SPECS, ModelSection, ModelSpec, register, spec_of
 
-__all__ = ["rigid_body", "flexible_chain", "MODELS"]
+__all__ = ["rigid_body", "flexible_chain", "MODELS", "SPECS", "ModelSpec", "ModelSection",
+           "register", "spec_of"]
 
-#: Built-in models by name (``spacempc list``).
-MODELS = {"rigid": rigid_body, "chain": flexible_chain}
+#: Built-in model builders by name.
+MODELS = {name: spec.builder for name, spec in SPECS.items()}

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import sympy as sp
 
+from ..config.fields import NonNegVec, PosVec, key
 from ..ocp import OCP
 from ._common import bounded_thrusters, paper_cost, remedy_cost, scalar, signed_thruster, vector
+from .spec import ModelSection, ModelSpec, register
 
-__all__ = ["flexible_chain"]
+__all__ = ["flexible_chain", "ChainModel", "SPEC"]
 
 
 def flexible_chain(
@@ -147,3 +151,40 @@ def flexible_chain(
                cruise_tau_s=cruise_tau_s, huber_m=huber_m)
     ocp.validate()
     return ocp
+
+
+class ChainModel(ModelSection):
+    """``[model]`` of ``kind = "chain"``: servicer 1 - passive body - servicer 3 (eq. 6-11)."""
+
+    kind: Literal["chain"] = key(doc=ModelSection.KIND_DOC)
+    masses_kg: PosVec = key(unit="kg", length="nbodies",
+                            doc="masses m1, m2, m3 (servicer 1, passive body, servicer 3)")
+    stiffness_N_per_m: NonNegVec = key(unit="N/m", length="nlinks", doc="link stiffnesses k2, k3")
+    damping_Ns_per_m: NonNegVec = key(unit="N s/m", length="nlinks", doc="link dampings c2, c3")
+    rest_length_m: float = key(unit="m", ge=0.0,
+                               doc="natural length l of both links (SPEC 7c; 0 = the paper's "
+                                   "literal eq. 6-11)")
+
+    def builder_kwargs(self) -> dict:
+        return {"masses_kg": self.masses_kg, "stiffness": self.stiffness_N_per_m,
+                "damping": self.damping_Ns_per_m, "rest_length_m": self.rest_length_m}
+
+
+SPEC = register(ModelSpec(
+    name="chain",
+    description="servicer 1 - passive body - servicer 3 joined by spring-dampers, eq. 6-11",
+    section=ChainModel,
+    builder=flexible_chain,
+    state_names=("x1", "x2", "x3", "x4", "x5", "x6"),
+    state_units=("m", "m/s", "m", "m/s", "m", "m/s"),
+    input_names=("u1", "u2"),
+    body_names=("servicer 1", "passive body", "servicer 3"),
+    body_of_state=(0, 0, 1, 1, 2, 2),
+    position_index=(0, 2, 4),
+    input_labels=("thruster of servicer 1", "thruster of servicer 3"),
+    tracked_body=1,
+    gap_pairs=((0, 2), (2, 4)),  # x1 - x3 and x3 - x5: neighbouring bodies' positions
+    shared_kwargs={"w_gap": "cost.w_gap", "gap_m": "task.gap_m"},
+    fault_params={"mass_scale": ("m1", "m2", "m3"), "stiffness_scale": ("k1", "k2"),
+                  "damping_scale": ("c1", "c2")},
+))

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
+from ..config.fields import key
 from ..ocp import OCP
 from ._common import bounded_thrusters, paper_cost, remedy_cost, scalar, signed_thruster
+from .spec import ModelSection, ModelSpec, register
 
-__all__ = ["rigid_body"]
+__all__ = ["rigid_body", "RigidModel", "SPEC"]
 
 
 def rigid_body(
@@ -79,3 +83,30 @@ def rigid_body(
                huber_m=huber_m)
     ocp.validate()
     return ocp
+
+
+class RigidModel(ModelSection):
+    """``[model]`` of ``kind = "rigid"``: the rigid stack of eq. 2-3."""
+
+    kind: Literal["rigid"] = key(doc=ModelSection.KIND_DOC)
+    mass_kg: float = key(unit="kg", gt=0.0, doc="mass of the rigid stack")
+
+    def builder_kwargs(self) -> dict:
+        return {"mass_kg": self.mass_kg}
+
+
+SPEC = register(ModelSpec(
+    name="rigid",
+    description="servicers rigidly attached to the passive body: one mass, eq. 2-3",
+    section=RigidModel,
+    builder=rigid_body,
+    state_names=("x1", "x2"),
+    state_units=("m", "m/s"),
+    input_names=("u1", "u2"),
+    body_names=("passive body",),
+    body_of_state=(0, 0),
+    position_index=(0,),
+    input_labels=("thruster of servicer 1", "thruster of servicer 2"),
+    tracked_body=0,
+    fault_params={"mass_scale": ("m",)},
+))

@@ -1,4 +1,4 @@
-"""Closed-loop results: time-major histories with names and units, metrics, atomic saving.
+"""Closed-loop results: time-major histories with names and units; tables, saving and figures.
 
 A :class:`Result` is what :func:`spacempc.sim.simulate.simulate` returns. Sample ``k`` covers
 ``[t[k], t[k] + dt)``: ``x[k]`` is the true state at its start, ``u_mpc[k]`` the controller's
@@ -6,7 +6,8 @@ continuous input, ``u[k]`` the mean force applied over the sample, and rows
 ``k*substeps .. (k+1)*substeps - 1`` of ``u_profile`` the forces actually held over its
 sub-intervals. The state at the end of the last sample is ``x_final`` (at ``t_final``).
 
-Metrics are computed for a :class:`Task` (which body must go where, and which gaps to keep).
+Metrics (:mod:`spacempc.sim.metrics`) are computed for an :class:`~spacempc.sim.metrics.Objective`
+(which body must go where, and which gaps to keep); ``Task`` is its older name.
 """
 
 from __future__ import annotations
@@ -15,101 +16,18 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Result", "Task", "to_jsonable"]
+from .metrics import Metrics, Objective, compute, objective_for
 
+__all__ = ["Result", "Task", "Objective", "Metrics", "to_jsonable"]
 
-# ------------------------------------------------------------------------------------------------
-# Task description for metrics
-# ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Task:
-    """What the closed loop must achieve, for :meth:`Result.metrics`.
-
-    Parameters
-    ----------
-    passive_index : int
-        Index in the state vector of the passive body's position (0 for the rigid model's
-        ``x1``, 2 for the chain's ``x3``).
-    target_m : float or None
-        Target position of the passive body (m); ``None``: no position metrics.
-    start_m : float, default 0.0
-        Start position (m); the move is ``|target_m - start_m|``.
-    gaps : sequence of (i, j) or (i, j, nominal_m), default ()
-        Position index pairs whose gap ``x[i] - x[j]`` should stay at a nominal value (m);
-        a pair without its own nominal uses ``nominal_gap_m``. Empty for a rigid system.
-    nominal_gap_m : float, default 1.5
-        Nominal gap (m) for pairs given without one.
-    band : float, default 0.02
-        Settling band as a fraction of the move (2 %).
-    velocity_index : int or None
-        Index of the passive body's velocity (m/s); ``None``: ``passive_index + 1`` when that is
-        a valid index (the paper's position-then-velocity ordering).
-    opposing : sequence of (i, j), default ((0, 1),)
-        Input index pairs of opposing thrusters, for ``time_both_on_s``. Pairs outside the input
-        range are ignored.
-    on_threshold_N : float, default 1e-9
-        A thruster counts as on when ``|force| > on_threshold_N`` (N).
-
-    Examples
-    --------
-    >>> rigid = Task(passive_index=0, target_m=25.0)
-    >>> chain = Task(passive_index=2, target_m=25.0, gaps=[(0, 2), (2, 4)], nominal_gap_m=1.5)
-    """
-
-    passive_index: int = 0
-    target_m: float | None = None
-    start_m: float = 0.0
-    gaps: Sequence = ()
-    nominal_gap_m: float = 1.5
-    band: float = 0.02
-    velocity_index: int | None = None
-    opposing: Sequence = ((0, 1),)
-    on_threshold_N: float = 1e-9
-
-    def __post_init__(self):
-        if isinstance(self.passive_index, bool) or not isinstance(self.passive_index, (int, np.integer)) \
-                or self.passive_index < 0:
-            raise ValueError(f"passive_index: expected a state index >= 0, got {self.passive_index!r}")
-        if self.target_m is not None and not math.isfinite(float(self.target_m)):
-            raise ValueError(f"target_m: expected a finite position (m) or None, got {self.target_m!r}")
-        if not math.isfinite(float(self.start_m)):
-            raise ValueError(f"start_m: expected a finite position (m), got {self.start_m!r}")
-        if not (0.0 < float(self.band) < 1.0):
-            raise ValueError(f"band: expected a fraction of the move in (0, 1), got {self.band!r}")
-        if not (float(self.on_threshold_N) >= 0.0):
-            raise ValueError(f"on_threshold_N: expected a force >= 0 N, got {self.on_threshold_N!r}")
-        gaps = []
-        for g in self.gaps or ():
-            g = tuple(g)
-            if len(g) not in (2, 3):
-                raise ValueError(f"gaps: expected (i, j) or (i, j, nominal_m) entries, got {g!r}")
-            nominal = float(g[2]) if len(g) == 3 else float(self.nominal_gap_m)
-            gaps.append((int(g[0]), int(g[1]), nominal))
-        object.__setattr__(self, "gaps", tuple(gaps))
-        object.__setattr__(self, "opposing", tuple(tuple(int(i) for i in pr) for pr in (self.opposing or ())))
-
-
-def _default_task(result: "Result") -> Task:
-    """Infer a task from the result: rigid (nx=2) or chain (nx=6) per the paper's numbering."""
-    nx = result.x.shape[1]
-    if nx == 6:
-        pi, gaps = 2, ((0, 2), (2, 4))
-    else:
-        pi, gaps = 0, ()
-    target = None
-    xt = result.meta.get("x_target")
-    if xt is not None and len(xt) == nx and xt[pi] is not None:
-        target = float(xt[pi])
-    x0 = result.x[0, pi] if len(result.t) else 0.0
-    nominal = float(result.meta.get("nominal_gap_m", 1.5))
-    return Task(passive_index=pi, target_m=target, start_m=float(x0), gaps=gaps, nominal_gap_m=nominal)
+#: The older name of :class:`~spacempc.sim.metrics.Objective`.
+Task = Objective
 
 
 # ------------------------------------------------------------------------------------------------
@@ -141,25 +59,6 @@ def to_jsonable(obj):
     if obj is None or isinstance(obj, str):
         return obj
     return str(obj)
-
-
-def _dump_json(obj, path: Path) -> None:
-    text = json.dumps(to_jsonable(obj), indent=2, sort_keys=False, allow_nan=False)
-    path.write_text(text + "\n", encoding="utf-8")
-
-
-def _runs(on: np.ndarray):
-    """(start, stop) index pairs of the True runs in a 1-D boolean array."""
-    if on.size == 0:
-        return np.empty(0, int), np.empty(0, int)
-    d = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
-def _nan_stat(fn, a) -> float | None:
-    a = np.asarray(a, dtype=float)
-    a = a[np.isfinite(a)]
-    return float(fn(a)) if a.size else None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -333,61 +232,16 @@ class Result:
         return df
 
     # -- metrics ----------------------------------------------------------------------------------
-    def metrics(self, task: Task | None = None, *, passive_index: int | None = None,
+    def metrics(self, task: Objective | None = None, *, passive_index: int | None = None,
                 target_m: float | None = None, start_m: float | None = None, gaps=None,
-                nominal_gap_m: float | None = None) -> dict:
-        """Figures of merit of the run.
+                nominal_gap_m: float | None = None) -> Metrics:
+        """Figures of merit of the run (:class:`~spacempc.sim.metrics.Metrics`, read like a dict).
 
-        Either pass a :class:`Task`, or its fields as keywords (``passive_index``, ``target_m``,
-        ``start_m``, ``gaps``, ``nominal_gap_m``), or nothing: then the task is inferred from the
-        paper's numbering (``nx == 6``: chain, passive body ``x3`` (index 2), gaps
-        ``x1 - x3`` and ``x3 - x5``; otherwise passive body at index 0, no gaps), the target from
+        Either pass an :class:`~spacempc.sim.metrics.Objective`, or its fields as keywords
+        (``passive_index``, ``target_m``, ``start_m``, ``gaps``, ``nominal_gap_m``), or nothing:
+        then the objective comes from the result's model (``meta["model"]``: its spec's tracked
+        body and gap pairs; an unknown model: state 0, no gaps), the target from
         ``meta["x_target"]`` and the start from ``x[0]``. Keywords override the task's fields.
-
-        Returns
-        -------
-        dict
-            Values are floats, ints or ``None`` (not applicable / never reached):
-
-            ``final_error_m``
-                ``|x_final[passive] - target|`` (m).
-            ``settling_time_s``
-                Time from ``t[0]`` of the last entry into the band ``band * |target - start|``
-                around the target, after which the position stays inside up to ``t_final``
-                (``None`` if it ends outside).
-            ``overshoot_m``
-                Largest excursion beyond the target in the direction of the move (m, >= 0).
-            ``final_speed_mps``
-                ``|x_final[velocity_index]|`` (m/s).
-            ``impulse_Ns``
-                ``sum |u_profile| * dt / substeps`` over all thrusters (N s), a fuel proxy.
-            ``firings``
-                OFF->ON switches over all thrusters, from ``u_profile`` (a thruster is off before
-                ``t[0]``, so one on from the start counts once).
-            ``firings_per_thruster``
-                The same, per input (list).
-            ``on_time_s``
-                Total time each thruster is on (list, s).
-            ``shortest_pulse_s``
-                Shortest complete ON run (s) (runs still on at the end are not complete);
-                ``None`` if none.
-            ``time_both_on_s``
-                Time during which both thrusters of an opposing pair are on (s), summed over pairs.
-            ``propellant_kg``
-                ``impulse_Ns / (Isp g0)`` (kg), only when ``meta["isp_s"]`` (s) is given.
-            ``max_gap_error_m``
-                ``max |x[i] - x[j] - nominal|`` over time and pairs (m); omitted without gaps.
-            ``max_residual``, ``final_residual``, ``median_residual``
-                Of ``||F||``.
-            ``update_time_median_s``, ``update_time_max_s``
-                Controller wall time per update (s).
-            ``iterations_mean``
-                Mean GMRES iterations.
-            ``n_samples``, ``duration_s``, ``completed``
-            ``n_ok``, ``n_degraded``, ``n_failed``
-                Updates per controller status (see :attr:`status`).
-            ``clean``
-                True when the run completed and no update was degraded or failed.
 
         Examples
         --------
@@ -395,8 +249,8 @@ class Result:
         >>> m["final_error_m"] < 0.1                              # doctest: +SKIP
         True
         """
-        base = task if task is not None else _default_task(self)
-        if not isinstance(base, Task):
+        base = task if task is not None else objective_for(self)
+        if not isinstance(base, Objective):
             raise TypeError(f"task: expected a Task or None, got {type(base).__name__}")
         over = {k: v for k, v in dict(passive_index=passive_index, target_m=target_m, start_m=start_m,
                                       gaps=gaps, nominal_gap_m=nominal_gap_m).items() if v is not None}
@@ -405,90 +259,8 @@ class Result:
             if "gaps" in over or "nominal_gap_m" in over:
                 kwargs["gaps"] = over.get("gaps", [g[:2] for g in base.gaps])
             kwargs.update(over)
-            base = Task(**kwargs)
-        return self._metrics(base)
-
-    def _metrics(self, task: Task) -> dict:
-        nx, nu, n = self.nx, self.nu, self.n
-        pi = task.passive_index
-        if pi >= nx:
-            raise ValueError(f"passive_index: expected a state index < {nx}, got {pi}")
-        for i, j, _ in task.gaps:
-            if not (0 <= i < nx and 0 <= j < nx):
-                raise ValueError(f"gaps: expected state indices in [0, {nx}), got ({i}, {j})")
-        vi = task.velocity_index
-        if vi is None and pi + 1 < nx:
-            vi = pi + 1
-        m: dict = {"n_samples": n, "duration_s": n * self.dt,
-                   "completed": bool(self.meta.get("completed", True))}
-        st = self.status
-        m["n_ok"] = int(np.sum(st == "ok"))
-        m["n_degraded"] = int(np.sum(st == "degraded"))
-        m["n_failed"] = int(np.sum(st == "failed"))
-        m["clean"] = bool(m["completed"] and m["n_degraded"] == 0 and m["n_failed"] == 0)
-        tt, xx = self.x_with_final()
-        xf = self.x_final if self.x_final is not None else (self.x[-1] if n else None)
-
-        # position metrics
-        if task.target_m is not None and xf is not None and tt.size:
-            target, start = float(task.target_m), float(task.start_m)
-            pos = xx[:, pi]
-            m["final_error_m"] = abs(float(xf[pi]) - target)
-            move = target - start
-            band = task.band * abs(move) if move != 0 else task.band
-            inside = np.abs(pos - target) <= band
-            if not np.all(np.isfinite(pos)) or not inside[-1]:
-                m["settling_time_s"] = None
-            else:
-                outside = np.flatnonzero(~inside)
-                k = 0 if outside.size == 0 else int(outside[-1]) + 1
-                m["settling_time_s"] = float(tt[k] - tt[0])
-            sgn = np.sign(move)
-            excess = (pos - target) * sgn if sgn != 0 else np.abs(pos - target)
-            m["overshoot_m"] = max(0.0, float(np.nanmax(excess))) if np.isfinite(excess).any() else None
-        else:
-            m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
-        m["final_speed_mps"] = abs(float(xf[vi])) if (vi is not None and xf is not None) else None
-
-        # actuator metrics from the fine profile
-        s = self.substeps
-        h = self.dt / s
-        prof = self.u_profile
-        on = np.abs(prof) > task.on_threshold_N
-        m["impulse_Ns"] = float(np.sum(np.abs(prof)) * h)
-        firings, on_time, pulses = [], [], []
-        for i in range(nu):
-            starts, stops = _runs(on[:, i])
-            firings.append(int(starts.size))
-            on_time.append(float(on[:, i].sum() * h))
-            complete = stops < on.shape[0]
-            pulses.extend(((stops - starts)[complete] * h).tolist())
-        m["firings"] = int(sum(firings))
-        m["firings_per_thruster"] = firings
-        m["on_time_s"] = on_time
-        m["shortest_pulse_s"] = float(min(pulses)) if pulses else None
-        pairs = [(a, b) for a, b in task.opposing if 0 <= a < nu and 0 <= b < nu and a != b]
-        m["time_both_on_s"] = float(sum(np.sum(on[:, a] & on[:, b]) for a, b in pairs) * h) if pairs else None
-        isp = self.meta.get("isp_s")
-        if isp is not None and np.isfinite(float(isp)) and float(isp) > 0:
-            from spacempc.sim.actuators import propellant_kg
-
-            m["propellant_kg"] = propellant_kg(m["impulse_Ns"], float(isp))
-
-        # gaps
-        if task.gaps:
-            errs = [np.abs(xx[:, i] - xx[:, j] - nom) for i, j, nom in task.gaps]
-            m["max_gap_error_m"] = _nan_stat(np.max, np.concatenate(errs)) if errs[0].size else None
-
-        # solver
-        m["max_residual"] = _nan_stat(np.max, self.residual)
-        m["final_residual"] = float(self.residual[-1]) if n and math.isfinite(self.residual[-1]) else None
-        m["median_residual"] = _nan_stat(np.median, self.residual)
-        m["update_time_median_s"] = _nan_stat(np.median, self.update_time_s)
-        m["update_time_max_s"] = _nan_stat(np.max, self.update_time_s)
-        it = self.iterations[self.iterations >= 0]
-        m["iterations_mean"] = float(it.mean()) if it.size else None
-        return to_jsonable(m)
+            base = Objective(**kwargs)
+        return compute(self, base)
 
     # -- saving -----------------------------------------------------------------------------------
     def save(self, out_dir, *, task: Task | None = None, extra_files: Mapping | None = None,
@@ -539,30 +311,13 @@ class Result:
         --------
         >>> result.save("out/direct", extra_files={"scenario.toml": text})   # doctest: +SKIP
         """
+        from spacempc.io import atomic_dir
+
         out = Path(out_dir)
         if out.exists() and not overwrite:
             raise FileExistsError(f"out_dir: {out} exists (pass overwrite=True to replace it)")
-        if out.exists() and not out.is_dir():
-            raise NotADirectoryError(f"out_dir: expected a directory path, got an existing file {out}")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-        try:
+        with atomic_dir(out, check=False) as tmp:
             self._write_into(tmp, task, extra_files, figures)
-            if out.exists():
-                backup = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
-                backup.rmdir()
-                os.replace(out, backup)
-                try:
-                    os.replace(tmp, out)
-                except BaseException:
-                    os.replace(backup, out)
-                    raise
-                shutil.rmtree(backup, ignore_errors=True)
-            else:
-                os.replace(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
         return out
 
     @classmethod
@@ -619,7 +374,9 @@ class Result:
             pd.DataFrame(np.column_stack([self.t_profile, self.u_profile]),
                          columns=["t", *self.input_names]).to_csv(
                 d / "u_profile.csv", index=False, float_format="%.17g", na_rep="")
-        _dump_json(self.metrics(task), d / "metrics.json")
+        from spacempc.io import write_json
+
+        write_json(d / "metrics.json", self.metrics(task).to_dict(), sort_keys=False)
         info = {
             "meta": self.meta, "dt": self.dt, "substeps": self.substeps, "n_samples": self.n,
             "t_final": self.t_final, "x_final": self.x_final,
@@ -629,7 +386,7 @@ class Result:
         }
         if task is not None:
             info["task"] = {f: getattr(task, f) for f in task.__dataclass_fields__}
-        _dump_json(info, d / "meta.json")
+        write_json(d / "meta.json", info, sort_keys=False)
         if figures:
             from spacempc.plotting import save_figures
 

@@ -1,0 +1,85 @@
+"""Running scenarios and writing their results: ``spacempc run`` and ``spacempc reproduce``.
+
+Every folder is written through :mod:`spacempc.io` (built next to its destination, swapped in
+only once complete).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from spacempc.config.loading import load
+from spacempc.config.scenario import Scenario
+from spacempc.factories import Built, build
+from spacempc.io import OutputError, atomic_dir, check_output_dir, umask, write_json
+from spacempc.progress import progress
+
+__all__ = ["run_scenario", "save_run", "run_to_dir", "reproduce"]
+
+log = logging.getLogger("spacempc")
+
+
+def _as_scenario(s: Scenario | str | os.PathLike, overrides: Iterable[str] = ()) -> Scenario:
+    if isinstance(s, Scenario):
+        return s.with_overrides(overrides) if overrides else s
+    return load(s, overrides)
+
+
+def run_scenario(scenario: Scenario | str | os.PathLike, overrides: Iterable[str] = ()):
+    """Build and run one closed loop; return the :class:`~spacempc.sim.result.Result`
+    (``result.metrics(build_task(s))`` gives the task's figures of merit)."""
+    return build(_as_scenario(scenario, overrides)).simulate()
+
+
+def save_run(result, built: Built, out_dir: str | os.PathLike, *, figures: bool = True):
+    """Write one run atomically into ``out_dir`` -- ``trajectory.csv``, ``metrics.json``,
+    ``meta.json``, the resolved ``scenario.toml`` and (``figures``) the paper's figures and
+    ``||F||`` -- and return its :class:`~spacempc.sim.metrics.Metrics`. A failure leaves
+    ``out_dir`` as it was."""
+    out = check_output_dir(out_dir)
+    extra = {"scenario.toml": built.scenario.to_toml()}
+    try:
+        result.save(out, task=built.task, extra_files=extra, figures=figures, overwrite=True)
+    except OSError as e:
+        raise OutputError(f"--out {out_dir}: cannot write the result: {e.strerror or e}") from None
+    try:
+        os.chmod(out, 0o777 & ~umask())
+    except OSError:  # pragma: no cover
+        pass
+    log.info("wrote %s", out)
+    return result.metrics(built.task)
+
+
+def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLike,
+               overrides: Iterable[str] = (), *, figures: bool = True):
+    """``spacempc run``: load, run, and write the result atomically into ``out_dir`` (see
+    :func:`save_run`). Returns the metrics."""
+    s = _as_scenario(scenario, overrides)
+    check_output_dir(out_dir)  # fail before minutes of simulation
+    built = build(s)
+    log.info("running %s (%g s simulated)", s.name, s.simulation.duration_s)
+    result = built.simulate()
+    return save_run(result, built, out_dir, figures=figures)
+
+
+def reproduce(out_dir: str | os.PathLike, overrides: Iterable[str] = (), *,
+              scenarios: Sequence[str] = ("direct", "cooperative"), figures: bool = True,
+              show_progress: bool | None = None) -> dict[str, dict[str, Any]]:
+    """``spacempc reproduce``: run the paper's scenarios into ``out_dir/<name>/`` (figures 3-6
+    for ``direct``, 7-10 for ``cooperative``, plus ``||F||``) and write ``out_dir/summary.json``;
+    the whole ``out_dir`` is replaced atomically. ``overrides`` apply to every scenario.
+    Returns ``{name: metrics}`` (plain dicts)."""
+    overrides = list(overrides)
+    loaded = [load(name, overrides) for name in scenarios]  # validate all before running any
+    summary: dict[str, dict[str, Any]] = {}
+    with atomic_dir(out_dir) as tmp:
+        for s in progress(loaded, desc="reproduce", unit="scenario", enabled=show_progress):
+            built = build(s)
+            log.info("running %s", s.name)
+            result = built.simulate()
+            summary[s.name] = dict(save_run(result, built, tmp / s.name, figures=figures))
+        write_json(tmp / "summary.json", summary, sort_keys=True)
+    return summary

@@ -1,0 +1,342 @@
+"""Figures of merit of a closed-loop run: what to measure (:class:`Objective`), the values
+(:class:`Metrics`, frozen; every field declared once with its unit, label and the reports that
+show it) and how they are computed (:func:`compute`).
+
+The CLI's summary, the campaign's columns, percentiles and histograms, the comparison table and
+the benchmark read the names from :class:`Metrics` (:func:`names`), never from their own lists.
+
+    >>> names("summary")[:3]
+    ('completed', 'final_error_m', 'settling_time_s')
+    >>> label("impulse_Ns")
+    'impulse (N s)'
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Objective", "Metrics", "compute", "names", "label", "unit", "objective_for"]
+
+
+# ------------------------------------------------------------------------------------------------
+# What the closed loop must achieve
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Objective:
+    """What the closed loop must achieve, for :func:`compute`.
+
+    Parameters
+    ----------
+    passive_index : int
+        Index in the state vector of the tracked body's position (0 for the rigid model's
+        ``x1``, 2 for the chain's ``x3``).
+    target_m : float or None
+        Target position of the tracked body (m); ``None``: no position metrics.
+    start_m : float, default 0.0
+        Start position (m); the move is ``|target_m - start_m|``.
+    gaps : sequence of (i, j) or (i, j, nominal_m), default ()
+        Position index pairs whose gap ``x[i] - x[j]`` should stay at a nominal value (m);
+        a pair without its own nominal uses ``nominal_gap_m``. Empty for a rigid system.
+    nominal_gap_m : float, default 1.5
+        Nominal gap (m) for pairs given without one.
+    band : float, default 0.02
+        Settling band as a fraction of the move (2 %).
+    velocity_index : int or None
+        Index of the tracked body's velocity (m/s); ``None``: ``passive_index + 1`` when that is
+        a valid index (the paper's position-then-velocity ordering).
+    opposing : sequence of (i, j), default ((0, 1),)
+        Input index pairs of opposing thrusters, for ``time_both_on_s``. Pairs outside the input
+        range are ignored.
+    on_threshold_N : float, default 1e-9
+        A thruster counts as on when ``|force| > on_threshold_N`` (N).
+
+    Examples
+    --------
+    >>> rigid = Objective(passive_index=0, target_m=25.0)
+    >>> chain = Objective(passive_index=2, target_m=25.0, gaps=[(0, 2), (2, 4)], nominal_gap_m=1.5)
+    """
+
+    passive_index: int = 0
+    target_m: float | None = None
+    start_m: float = 0.0
+    gaps: Sequence = ()
+    nominal_gap_m: float = 1.5
+    band: float = 0.02
+    velocity_index: int | None = None
+    opposing: Sequence = ((0, 1),)
+    on_threshold_N: float = 1e-9
+
+    def __post_init__(self):
+        if isinstance(self.passive_index, bool) or not isinstance(self.passive_index, (int, np.integer)) \
+                or self.passive_index < 0:
+            raise ValueError(f"passive_index: expected a state index >= 0, got {self.passive_index!r}")
+        if self.target_m is not None and not math.isfinite(float(self.target_m)):
+            raise ValueError(f"target_m: expected a finite position (m) or None, got {self.target_m!r}")
+        if not math.isfinite(float(self.start_m)):
+            raise ValueError(f"start_m: expected a finite position (m), got {self.start_m!r}")
+        if not (0.0 < float(self.band) < 1.0):
+            raise ValueError(f"band: expected a fraction of the move in (0, 1), got {self.band!r}")
+        if not (float(self.on_threshold_N) >= 0.0):
+            raise ValueError(f"on_threshold_N: expected a force >= 0 N, got {self.on_threshold_N!r}")
+        gaps = []
+        for g in self.gaps or ():
+            g = tuple(g)
+            if len(g) not in (2, 3):
+                raise ValueError(f"gaps: expected (i, j) or (i, j, nominal_m) entries, got {g!r}")
+            nominal = float(g[2]) if len(g) == 3 else float(self.nominal_gap_m)
+            gaps.append((int(g[0]), int(g[1]), nominal))
+        object.__setattr__(self, "gaps", tuple(gaps))
+        object.__setattr__(self, "opposing", tuple(tuple(int(i) for i in pr) for pr in (self.opposing or ())))
+
+
+def objective_for(result) -> Objective:
+    """The objective a result's own description implies: the model spec named by
+    ``meta["model"]`` (tracked body, gap pairs), the target ``meta["x_target"]``, the start
+    ``x[0]``; a result of an unknown model tracks state 0 and watches no gaps."""
+    from spacempc.models.spec import spec_of
+
+    spec = spec_of(result.meta.get("model"))
+    nx = result.x.shape[1]
+    if spec is not None and spec.nx == nx:
+        pi, gaps = spec.tracked_position_index, spec.gap_pairs
+    else:
+        pi, gaps = 0, ()
+    target = None
+    xt = result.meta.get("x_target")
+    if xt is not None and len(xt) == nx and xt[pi] is not None:
+        target = float(xt[pi])
+    x0 = result.x[0, pi] if len(result.t) else 0.0
+    nominal = float(result.meta.get("nominal_gap_m", Objective.nominal_gap_m))
+    return Objective(passive_index=pi, target_m=target, start_m=float(x0), gaps=gaps,
+                     nominal_gap_m=nominal)
+
+
+# ------------------------------------------------------------------------------------------------
+# The figures of merit, declared once
+# ------------------------------------------------------------------------------------------------
+def _m(text: str, unit: str = "-", *, show: tuple[str, ...] = (), optional: bool = False):
+    """One metric: its label, unit, the reports that show it, and whether it is left out of
+    ``metrics.json`` when it does not apply (``None``)."""
+    return field(default=None, metadata={"label": text, "unit": unit, "show": show,
+                                         "optional": optional})
+
+
+_S, _C, _P, _H, _T = "summary", "campaign", "percentile", "histogram", "compare"
+
+
+@dataclass(frozen=True)
+class Metrics(Mapping):
+    """The figures of merit of one run (values float, int, bool, list or ``None`` where not
+    applicable or never reached). Read like a mapping (``m["impulse_Ns"]``, ``dict(m)``): the
+    keys are the fields that apply (``propellant_kg`` without an Isp and ``max_gap_error_m``
+    without gaps are left out), in the order of ``metrics.json``.
+
+    Fields (SI units in the names):
+
+    ``n_samples``, ``duration_s``, ``completed``; ``n_ok``, ``n_degraded``, ``n_failed`` (updates
+    per controller status); ``clean`` (completed, no degraded or failed update);
+    ``final_error_m`` (``|x_final[passive] - target|``); ``settling_time_s`` (from ``t[0]`` to
+    the last entry into the band ``band * |target - start|``; ``None`` if it ends outside);
+    ``overshoot_m`` (largest excursion beyond the target in the direction of the move);
+    ``final_speed_mps``; ``impulse_Ns`` (``sum |u_profile| * dt / substeps``, a fuel proxy);
+    ``firings`` and ``firings_per_thruster`` (OFF->ON switches); ``on_time_s`` (per thruster);
+    ``shortest_pulse_s`` (shortest complete ON run); ``time_both_on_s`` (both thrusters of an
+    opposing pair on); ``propellant_kg`` (``impulse_Ns / (Isp g0)``, with ``meta["isp_s"]``);
+    ``max_gap_error_m`` (``max |x[i] - x[j] - nominal|``); ``max_residual``, ``final_residual``,
+    ``median_residual`` (of ``||F||``); ``update_time_median_s``, ``update_time_max_s``;
+    ``iterations_mean`` (GMRES).
+    """
+
+    n_samples: int | None = _m("samples", show=(_C,))
+    duration_s: float | None = _m("duration", "s")
+    completed: bool | None = _m("completed", show=(_S, _C, _T))
+    n_ok: int | None = _m("updates ok", show=(_C,))
+    n_degraded: int | None = _m("updates degraded", show=(_C,))
+    n_failed: int | None = _m("updates failed", show=(_C,))
+    clean: bool | None = _m("clean", show=(_C,))
+    final_error_m: float | None = _m("final error", "m", show=(_S, _C, _P, _H, _T))
+    settling_time_s: float | None = _m("settling time", "s", show=(_S, _C, _P, _H, _T))
+    overshoot_m: float | None = _m("overshoot", "m", show=(_S, _C))
+    final_speed_mps: float | None = _m("final speed", "m/s", show=(_S, _C, _P))
+    impulse_Ns: float | None = _m("impulse", "N s", show=(_S, _C, _P, _H, _T))
+    firings: int | None = _m("firings", show=(_S, _C, _P, _H, _T))
+    firings_per_thruster: list | None = _m("firings per thruster")
+    on_time_s: list | None = _m("on-time per thruster", "s")
+    shortest_pulse_s: float | None = _m("shortest pulse", "s", show=(_T,))
+    time_both_on_s: float | None = _m("both opposing on", "s", show=(_S, _C, _T))
+    propellant_kg: float | None = _m("propellant", "kg", show=(_T,), optional=True)
+    max_gap_error_m: float | None = _m("max gap error", "m", show=(_S, _C, _P, _T), optional=True)
+    max_residual: float | None = _m("max ||F||", show=(_S, _C, _P))
+    final_residual: float | None = _m("final ||F||", show=(_S,))
+    median_residual: float | None = _m("median ||F||", show=(_C,))
+    update_time_median_s: float | None = _m("median update time", "s", show=(_S,))
+    update_time_max_s: float | None = _m("max update time", "s")
+    iterations_mean: float | None = _m("mean GMRES iterations")
+
+    # -- the mapping view -----------------------------------------------------------------------
+    def _present(self) -> list[str]:
+        return [f.name for f in fields(self)
+                if not (f.metadata["optional"] and getattr(self, f.name) is None)]
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._present():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._present())
+
+    def __len__(self) -> int:
+        return len(self._present())
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, Mapping):
+            return dict(self) == dict(other)
+        return NotImplemented
+
+    __hash__ = None  # lists inside
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``metrics.json`` content."""
+        return dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Metrics":
+        """Back from :meth:`to_dict` (unknown keys are refused)."""
+        unknown = set(data) - set(names())
+        if unknown:
+            raise KeyError(f"Metrics: unknown names {sorted(unknown)}")
+        return cls(**data)
+
+
+def names(report: str | None = None) -> tuple[str, ...]:
+    """Metric names in order; ``report``: only those shown by ``"summary"`` (CLI), ``"campaign"``
+    (the campaign's columns), ``"percentile"``, ``"histogram"`` or ``"compare"``."""
+    return tuple(f.name for f in fields(Metrics) if report is None or report in f.metadata["show"])
+
+
+def _field(name: str):
+    for f in fields(Metrics):
+        if f.name == name:
+            return f
+    raise KeyError(f"no metric {name!r}; metrics: {', '.join(names())}")
+
+
+def unit(name: str) -> str:
+    """SI unit of a metric (``"-"``: a number)."""
+    return _field(name).metadata["unit"]
+
+
+def label(name: str) -> str:
+    """``"label (unit)"`` of a metric, for table headers and axes."""
+    f = _field(name)
+    if str(f.type).startswith("bool"):
+        return f.metadata["label"]
+    return f"{f.metadata['label']} ({f.metadata['unit']})"
+
+
+# ------------------------------------------------------------------------------------------------
+# Computing them
+# ------------------------------------------------------------------------------------------------
+def _runs(on: np.ndarray):
+    """(start, stop) index pairs of the True runs in a 1-D boolean array."""
+    if on.size == 0:
+        return np.empty(0, int), np.empty(0, int)
+    d = np.diff(np.concatenate(([0], on.astype(np.int8), [0])))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _nan_stat(fn, a) -> float | None:
+    a = np.asarray(a, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(fn(a)) if a.size else None
+
+
+def compute(result, task: Objective) -> Metrics:
+    """The :class:`Metrics` of ``result`` for ``task``."""
+    from spacempc.sim.result import to_jsonable
+
+    nx, nu, n = result.nx, result.nu, result.n
+    pi = task.passive_index
+    if pi >= nx:
+        raise ValueError(f"passive_index: expected a state index < {nx}, got {pi}")
+    for i, j, _ in task.gaps:
+        if not (0 <= i < nx and 0 <= j < nx):
+            raise ValueError(f"gaps: expected state indices in [0, {nx}), got ({i}, {j})")
+    vi = task.velocity_index
+    if vi is None and pi + 1 < nx:
+        vi = pi + 1
+    m: dict = {"n_samples": n, "duration_s": n * result.dt,
+               "completed": bool(result.meta.get("completed", True))}
+    st = result.status
+    m["n_ok"] = int(np.sum(st == "ok"))
+    m["n_degraded"] = int(np.sum(st == "degraded"))
+    m["n_failed"] = int(np.sum(st == "failed"))
+    m["clean"] = bool(m["completed"] and m["n_degraded"] == 0 and m["n_failed"] == 0)
+    tt, xx = result.x_with_final()
+    xf = result.x_final if result.x_final is not None else (result.x[-1] if n else None)
+
+    # position metrics
+    if task.target_m is not None and xf is not None and tt.size:
+        target, start = float(task.target_m), float(task.start_m)
+        pos = xx[:, pi]
+        m["final_error_m"] = abs(float(xf[pi]) - target)
+        move = target - start
+        band = task.band * abs(move) if move != 0 else task.band
+        inside = np.abs(pos - target) <= band
+        if not np.all(np.isfinite(pos)) or not inside[-1]:
+            m["settling_time_s"] = None
+        else:
+            outside = np.flatnonzero(~inside)
+            k = 0 if outside.size == 0 else int(outside[-1]) + 1
+            m["settling_time_s"] = float(tt[k] - tt[0])
+        sgn = np.sign(move)
+        excess = (pos - target) * sgn if sgn != 0 else np.abs(pos - target)
+        m["overshoot_m"] = max(0.0, float(np.nanmax(excess))) if np.isfinite(excess).any() else None
+    else:
+        m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
+    m["final_speed_mps"] = abs(float(xf[vi])) if (vi is not None and xf is not None) else None
+
+    # actuator metrics from the fine profile
+    h = result.dt / result.substeps
+    prof = result.u_profile
+    on = np.abs(prof) > task.on_threshold_N
+    m["impulse_Ns"] = float(np.sum(np.abs(prof)) * h)
+    firings, on_time, pulses = [], [], []
+    for i in range(nu):
+        starts, stops = _runs(on[:, i])
+        firings.append(int(starts.size))
+        on_time.append(float(on[:, i].sum() * h))
+        complete = stops < on.shape[0]
+        pulses.extend(((stops - starts)[complete] * h).tolist())
+    m["firings"] = int(sum(firings))
+    m["firings_per_thruster"] = firings
+    m["on_time_s"] = on_time
+    m["shortest_pulse_s"] = float(min(pulses)) if pulses else None
+    pairs = [(a, b) for a, b in task.opposing if 0 <= a < nu and 0 <= b < nu and a != b]
+    m["time_both_on_s"] = float(sum(np.sum(on[:, a] & on[:, b]) for a, b in pairs) * h) if pairs else None
+    isp = result.meta.get("isp_s")
+    if isp is not None and np.isfinite(float(isp)) and float(isp) > 0:
+        from spacempc.sim.actuators import propellant_kg
+
+        m["propellant_kg"] = propellant_kg(m["impulse_Ns"], float(isp))
+
+    # gaps
+    if task.gaps:
+        errs = [np.abs(xx[:, i] - xx[:, j] - nom) for i, j, nom in task.gaps]
+        m["max_gap_error_m"] = _nan_stat(np.max, np.concatenate(errs)) if errs[0].size else None
+
+    # solver
+    m["max_residual"] = _nan_stat(np.max, result.residual)
+    m["final_residual"] = float(result.residual[-1]) if n and math.isfinite(result.residual[-1]) else None
+    m["median_residual"] = _nan_stat(np.median, result.residual)
+    m["update_time_median_s"] = _nan_stat(np.median, result.update_time_s)
+    m["update_time_max_s"] = _nan_stat(np.max, result.update_time_s)
+    it = result.iterations[result.iterations >= 0]
+    m["iterations_mean"] = float(it.mean()) if it.size else None
+    return Metrics(**to_jsonable(m))
