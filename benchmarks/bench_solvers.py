@@ -14,15 +14,32 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from spacempc.studies.bench import add_arguments, main_from_args
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import targets  # noqa: E402  (benchmarks/targets.py: issue 3's targets and the report quoting them)
+
+from spacempc.io import check_writable_dir  # noqa: E402
+from spacempc.progress import configure_logging  # noqa: E402
+from spacempc.studies.bench import add_arguments, kwargs_from_args, run_benchmark  # noqa: E402
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
-    main_from_args(args)
+    kw = kwargs_from_args(args)
+    out = kw.pop("out_dir")
+    if out is not None:
+        check_writable_dir(out)  # before minutes of benchmark
+    if kw.get("progress"):
+        configure_logging()
+    res = run_benchmark(**kw)
+    sys.stdout.write(targets.markdown(res))
+    if out is not None:
+        targets.save(res, out)
+        sys.stdout.write(f"wrote {out}\n")
     return 0
 
 

@@ -56,7 +56,8 @@ def test_table_rows_and_columns(tiny):
 def test_markdown_report(tiny):
     md = tiny.to_markdown()
     assert md.startswith("# spacempc benchmark")
-    assert "logical cores" in md and "## Targets" in md and "## All cells" in md
+    assert "logical cores" in md and "## All cells" in md
+    assert "## Targets" not in md  # what the numbers are compared with is the study's (benchmarks/)
     assert "| direct | ipopt | 10 |" in md
     assert md.count("| direct | cgmres | 10 | 3 |") == 4
     # every table line has the same number of cells as its header
@@ -65,6 +66,23 @@ def test_markdown_report(tiny):
         if lines:
             n = lines[0].count(" | ")
             assert all(ln.replace("\\|", "").count(" | ") == n for ln in lines[2:]), block
+
+
+def _targets_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_targets", ROOT / "benchmarks" / "targets.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_targets_report(tiny):
+    targets = _targets_module()
+    rows = targets.evaluate(tiny)
+    assert rows and all(set(r) == {"target", "measured", "met"} for r in rows)
+    md = targets.markdown(tiny)
+    assert "## Targets (measured, not asserted)" in md and "15 us" in md
 
 
 def test_save_writes_three_files(tiny, tmp_path):

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["OutputError", "RESULT_MARKERS", "umask", "atomic_write", "write_json", "atomic_dir",
-           "check_output_dir"]
+           "check_output_dir", "check_writable_dir"]
 
 #: Files that mark a folder as a spacempc result, which ``--out`` may replace.
 RESULT_MARKERS = ("metrics.json", "summary.json")
@@ -134,6 +134,23 @@ def check_output_dir(out_dir: str | os.PathLike, *, markers: Iterable[str] = RES
         raise OutputError(f"--out {out_dir}: {out.parent} is not writable") from None
     except OSError as e:
         raise OutputError(f"--out {out_dir}: cannot write in {out.parent}: {e.strerror or e}") from None
+    return out
+
+
+def check_writable_dir(out_dir: str | os.PathLike) -> Path:
+    """Fail early (:class:`OutputError`) unless ``out_dir`` is, or can be created as, a writable
+    directory whose other files are kept (the benchmark's results folder). Returns the absolute
+    path."""
+    out = Path(out_dir).expanduser().absolute()
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out_dir}: exists and is not a directory")
+    for anc in (out, *out.parents):
+        if anc.exists():
+            if not anc.is_dir():
+                raise OutputError(f"--out {out_dir}: {anc} is a file, not a directory")
+            if not os.access(anc, os.W_OK | os.X_OK):
+                raise OutputError(f"--out {out_dir}: {anc} is not writable")
+            break
     return out
 
 

@@ -49,7 +49,7 @@ def save_run(result, built: Built, out_dir: str | os.PathLike, *, figures: bool 
         os.chmod(out, 0o777 & ~umask())
     except OSError:  # pragma: no cover
         pass
-    log.info("wrote %s", out)
+    log.debug("wrote %s", out)
     return result.metrics(built.task)
 
 
@@ -60,7 +60,7 @@ def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLik
     s = _as_scenario(scenario, overrides)
     check_output_dir(out_dir)  # fail before minutes of simulation
     built = build(s)
-    log.info("running %s (%g s simulated)", s.name, s.simulation.duration_s)
+    log.debug("running %s (%g s simulated)", s.name, s.simulation.duration_s)
     result = built.simulate()
     return save_run(result, built, out_dir, figures=figures)
 
@@ -78,7 +78,7 @@ def reproduce(out_dir: str | os.PathLike, overrides: Iterable[str] = (), *,
     with atomic_dir(out_dir) as tmp:
         for s in progress(loaded, desc="reproduce", unit="scenario", enabled=show_progress):
             built = build(s)
-            log.info("running %s", s.name)
+            log.debug("running %s", s.name)
             result = built.simulate()
             summary[s.name] = dict(save_run(result, built, tmp / s.name, figures=figures))
         write_json(tmp / "summary.json", summary, sort_keys=True)

@@ -23,7 +23,7 @@ from .errors import ScenarioError, clip, show, suggest
 from .scenario import MODEL_SECTIONS, SECTIONS, Scenario, section_keys
 
 __all__ = ["load", "loads", "from_dict", "apply_overrides", "parse_override", "override_keys",
-           "list_builtin", "builtin_path"]
+           "list_builtin", "builtin_path", "looks_like_path", "set_dotted"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -54,7 +54,8 @@ def builtin_path(name: str):
     return _builtin_dir().joinpath(f"{name}.toml")
 
 
-def _looks_like_path(s: str) -> bool:
+def looks_like_path(s: str) -> bool:
+    """Whether a scenario reference is a file path rather than a built-in name."""
     return s.endswith(".toml") or os.sep in s or (os.altsep is not None and os.altsep in s)
 
 
@@ -67,7 +68,7 @@ def load(name_or_path: str | os.PathLike, overrides: Iterable[str] = ()) -> Scen
     """Load a built-in scenario by name or a scenario file by path, apply ``overrides``
     (``"section.key=value"`` strings), validate, and return a :class:`Scenario`."""
     overrides = list(overrides)
-    if isinstance(name_or_path, os.PathLike) or _looks_like_path(str(name_or_path)):
+    if isinstance(name_or_path, os.PathLike) or looks_like_path(str(name_or_path)):
         path = Path(name_or_path)
         source = str(path)
         try:

@@ -7,6 +7,7 @@ comment) is ours, since TOML writers do not keep comments.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import tomli_w
@@ -14,7 +15,9 @@ import tomli_w
 from .fields import KeySpec
 from .scenario import MODEL_SECTIONS, SECTIONS, section_keys
 
-__all__ = ["toml_literal", "scenario_toml", "reference_markdown"]
+__all__ = ["toml_literal", "override_string", "scenario_toml", "reference_markdown"]
+
+_BARE = re.compile(r"[A-Za-z_][A-Za-z0-9_/\-]*")
 
 
 def toml_literal(v: Any) -> str:
@@ -22,6 +25,14 @@ def toml_literal(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(toml_literal(e) for e in v) + "]"
     return tomli_w.dumps({"v": v}).split("=", 1)[1].strip()
+
+
+def override_string(key: str, value: Any) -> str:
+    """``"section.key=value"`` as ``--set`` takes it (a plain word unquoted), for the lines that
+    reproduce a run; inside the program values stay typed."""
+    if isinstance(value, str) and _BARE.fullmatch(value) and value not in ("true", "false", "inf", "nan"):
+        return f"{key}={value}"
+    return f"{key}={toml_literal(value)}"
 
 
 def _comment(k: KeySpec) -> str:

@@ -297,6 +297,19 @@ class Scenario(BaseModel):
 
     replace = updated
 
+    def with_values(self, values: Mapping[str, Any]) -> "Scenario":
+        """A validated copy with typed values at dotted keys: ``s.with_values({"solver.N": 100})``
+        (the keys count as overridden for error messages)."""
+        from .loading import from_dict, set_dotted
+
+        data = self.to_dict()
+        for key, value in values.items():
+            if not isinstance(key, str) or "." not in key:
+                raise ScenarioError(f"expected a dotted key section.key, got {key!r}")
+            set_dotted(data, key, value)
+        return from_dict(data, source=self._source, name=self.name,
+                         overridden=self._overridden | set(values))
+
     def with_overrides(self, overrides) -> "Scenario":
         """A new scenario with ``section.key=value`` strings applied (the ``--set`` boundary)."""
         from .loading import apply_overrides, from_dict, override_keys

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Objective", "Metrics", "compute", "names", "label", "unit", "objective_for"]
+__all__ = ["Objective", "Metrics", "compute", "names", "label", "unit", "kind", "objective_for"]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -225,6 +225,11 @@ def _field(name: str):
         if f.name == name:
             return f
     raise KeyError(f"no metric {name!r}; metrics: {', '.join(names())}")
+
+
+def kind(name: str) -> str:
+    """Python type of a metric's values: ``"bool"``, ``"int"``, ``"float"`` or ``"list"``."""
+    return str(_field(name).type).split("|")[0].strip()
 
 
 def unit(name: str) -> str:

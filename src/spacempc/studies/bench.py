@@ -52,8 +52,13 @@ Diverged
       the final error exceeds IPOPT's (same scenario and N) by more than that band;
     * ``exception: ...``: building or running the cell raised (the benchmark goes on).
 
-Numerics only: this module never imports matplotlib at module level (the figure is drawn by
-:func:`plot_update_time_vs_N`, which imports it when called) and writes files only in
+A cell of the grid is a :class:`BenchCell`; the grid is ``itertools.product`` of the axes
+(:func:`grid`). Each cell's scenario is the base scenario with the cell's typed values
+(:meth:`BenchCell.values`). The report, the table and the figure are in
+:mod:`spacempc.studies.bench_report`; what they are measured against (issue 3's targets) in
+``benchmarks/targets.py``.
+
+Numerics only: this module never imports matplotlib at module level and writes files only in
 :meth:`BenchmarkResult.save`.
 
 Examples
@@ -67,8 +72,9 @@ Examples
 
 from __future__ import annotations
 
-import io
+import itertools
 import json
+import logging
 import math
 import os
 import platform
@@ -77,16 +83,27 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from spacempc import config
+from spacempc.config.render import override_string
+from spacempc.factories import build, build_horizon, build_settings
+from spacempc.io import check_writable_dir
+from spacempc.progress import progress as progress_bar
+from spacempc.studies._bench_defs import (BLOWUP_ANYWHERE, BLOWUP_FINAL, BLOWUP_FINAL_MIN_DURATION_S,
+                                          FINAL_WINDOW)
+from spacempc.studies.bench_report import BenchmarkResult, linearity, plot_update_time_vs_N
+
 if TYPE_CHECKING:  # pandas is imported where a table is built (keeps `spacempc --help` fast)
     import pandas as pd
 
 __all__ = [
+    "BenchCell",
+    "grid",
     "run_benchmark",
     "BenchmarkResult",
     "measure_startup",
@@ -102,15 +119,8 @@ __all__ = [
 ]
 
 #: ``F_max_final`` is the largest ``||F||`` over this last fraction of the run.
-FINAL_WINDOW = 0.2
-#: Largest ``F_max_final`` accepted (a tracking run ends with ``||F||`` ~ 1e-3; transients while
-#: the growing horizon builds up and while an input leaves its bound reach 10-5e3 but recover).
-BLOWUP_FINAL = 1.0
-#: The final-window check applies to runs of at least this duration (s): shorter runs end
-#: inside the start-up transient.
-BLOWUP_FINAL_MIN_DURATION_S = 10.0
-#: Largest ``||F||`` accepted at any sample, transients included (converged runs: < 5e3).
-BLOWUP_ANYWHERE = 1e6
+
+log = logging.getLogger("spacempc")
 
 #: Quick mode (``spacempc bench --quick``, ``benchmarks/bench_solvers.py --quick``).
 QUICK: dict[str, Any] = dict(N=(25, 50), kmax=(5,), duration_s=2.0, startup=False)
@@ -126,12 +136,6 @@ COLUMNS: tuple[str, ...] = (
 )
 
 #: Targets of issue 3 (reported against, never asserted).
-TARGET_UPDATE_US = {"direct": 15.0, "cooperative": 25.0}
-TARGET_SPEEDUP = 100.0
-TARGET_COST_PCT = 1.0
-TARGET_FIRST_RUN_S = 10.0
-TARGET_CACHED_S = 1.0
-TARGET_LINEAR_R2 = 0.98
 
 _WARMUP_S = 0.1
 
@@ -190,12 +194,10 @@ def closed_loop_cost(result, scenario) -> float:
         return float("nan")
     e = x - np.asarray(s.task.x_target, dtype=float)
     stage = e * e @ np.asarray(s.cost.Q, dtype=float) + u * u @ np.asarray(s.cost.R, dtype=float)
-    w_gap = getattr(s.cost, "w_gap", None)
-    if s.model.kind == "chain" and w_gap:
-        gap = s.task.gap_m if s.task.gap_m is not None else 1.5
-        for b in range(s.kind.n_links):
-            i, j = 2 * b, 2 * (b + 1)
-            stage = stage + w_gap * (x[:, i] - x[:, j] - gap) ** 2
+    w_gap = s.cost.w_gap
+    if w_gap:  # the model's gap pairs (none for a rigid stack)
+        for i, j in s.spec.gap_pairs:
+            stage = stage + w_gap * (x[:, i] - x[:, j] - s.task.gap_m) ** 2
     return float(0.5 * result.dt * np.sum(stage))
 
 
@@ -211,14 +213,36 @@ def _finite_or_nan(v) -> float:
     return v
 
 
-def _overrides(N: int, kmax: int, shooting: str, derivatives: str, actuator: str,
-               duration_s: float | None) -> list[str]:
-    ov = [f"solver.N={N}", f"solver.kmax={kmax}", f"solver.shooting={shooting}",
-          f"solver.derivatives={derivatives}", f"actuator.kind={actuator}",
-          "supervisor.enabled=false"]  # time the bare controller; divergence must show
-    if duration_s is not None:
-        ov.append(f"simulation.duration_s={float(duration_s)!r}")
-    return ov
+@dataclass(frozen=True)
+class BenchCell:
+    """One C/GMRES cell of the grid: a scenario and the solver settings it runs with."""
+
+    scenario: str
+    N: int
+    kmax: int
+    shooting: str
+    derivatives: str
+
+    def values(self, actuator: str, duration_s: float | None) -> dict[str, Any]:
+        """The cell's typed scenario values (dotted keys), on top of the base scenario."""
+        v: dict[str, Any] = {"solver.N": self.N, "solver.kmax": self.kmax,
+                             "solver.shooting": self.shooting, "solver.derivatives": self.derivatives,
+                             "actuator.kind": actuator,
+                             "supervisor.enabled": False}  # time the bare controller; divergence must show
+        if duration_s is not None:
+            v["simulation.duration_s"] = float(duration_s)
+        return v
+
+
+def grid(scenarios: Sequence[str], N: Sequence[int], kmax: Sequence[int], shooting: Sequence[str],
+         derivatives: Sequence[str]) -> list[BenchCell]:
+    """Every cell, scenario-major then N, kmax, shooting, derivatives (``itertools.product``)."""
+    return [BenchCell(*c) for c in itertools.product(scenarios, N, kmax, shooting, derivatives)]
+
+
+def _strings(values: dict[str, Any]) -> list[str]:
+    """The ``--set`` list of typed values (for the start-up subprocesses' command line)."""
+    return [override_string(k, v) for k, v in values.items()]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -283,13 +307,12 @@ def _failed_row(exc: BaseException) -> dict[str, Any]:
 
 
 def _ipopt_controller(built):
-    from spacempc import scenario as sc
     from spacempc.solver.ipopt import IpoptNMPC
 
     ctrl = built.controller
     ocp = built.ocp
     params = dict(zip(ocp.param_names, [float(v) for v in ocp.param_defaults]))
-    return IpoptNMPC(ctrl.problem, sc.build_horizon(built.scenario), sc.build_settings(built.scenario),
+    return IpoptNMPC(ctrl.problem, build_horizon(built.scenario), build_settings(built.scenario),
                      params=params)
 
 
@@ -355,7 +378,7 @@ def measure_startup(scenarios: Sequence[str] = ("direct", "cooperative"),
     for name in scenarios:
         for shooting, derivatives in families:
             row: dict[str, Any] = {"scenario": name, "shooting": shooting, "derivatives": derivatives}
-            ov = _overrides(N, kmax, shooting, derivatives, "ideal", None)
+            ov = _strings(BenchCell(name, N, kmax, shooting, derivatives).values("ideal", None))
             with tempfile.TemporaryDirectory(prefix="spacempc-bench-cache-") as tmp:
                 env = dict(os.environ, SPACEMPC_CACHE_DIR=os.path.join(tmp, "kernels"),
                            NUMBA_CACHE_DIR=os.path.join(tmp, "numba"))
@@ -369,10 +392,9 @@ def measure_startup(scenarios: Sequence[str] = ("direct", "cooperative"),
                     row["error"] = " ".join(str(e).split())[:300]
             rows.append(row)
             if progress:
-                print(f"[bench] start-up {name} {shooting}/{derivatives}: first "
-                      f"{row.get('first_total_s', float('nan')):.2f} s, cached "
-                      f"{row.get('cached_total_s', float('nan')):.2f} s {row['error']}",
-                      file=sys.stderr, flush=True)
+                log.info("start-up %s %s/%s: first %.2f s, cached %.2f s %s", name, shooting,
+                         derivatives, row.get("first_total_s", float("nan")),
+                         row.get("cached_total_s", float("nan")), row["error"])
     return pd.DataFrame(rows)
 
 
@@ -419,7 +441,7 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
     out_dir : path, optional
         If given, :meth:`BenchmarkResult.save` is called with it (checked before anything runs).
     progress : bool
-        One line per cell on stderr.
+        A progress bar (on a terminal) and one log line per cell (``logging.getLogger("spacempc")``).
     startup : bool
         Also measure first-run and cached start-up in subprocesses (:func:`measure_startup`).
     startup_families : sequence of (shooting, derivatives), optional
@@ -431,79 +453,75 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
 
     Raises
     ------
-    spacempc.scenario.ScenarioError
+    spacempc.config.ScenarioError
         For an unknown scenario or a value the scenario validation rejects (before any run).
-    spacempc.scenario.OutputError
+    spacempc.io.OutputError
         For an unusable ``out_dir`` (before any run).
     """
-    from spacempc import scenario as sc
-
     scenarios = _as_tuple(scenarios, str)
     Ns, ks = _as_tuple(N, int), _as_tuple(kmax, int)
     shootings, derivs = _as_tuple(shooting, str), _as_tuple(derivatives, str)
     if not (scenarios and Ns and ks and shootings and derivs):
         raise ValueError("run_benchmark: scenarios, N, kmax, shooting and derivatives must not be empty")
     if out_dir is not None:
-        _check_out_dir(out_dir)
+        check_writable_dir(out_dir)
     # validate every cell's scenario before running any (one clear error, nothing half done)
-    loaded: dict[tuple, Any] = {}
-    for name in scenarios:
-        for n_ in Ns:
-            for k in ks:
-                for sh in shootings:
-                    for de in derivs:
-                        loaded[(name, n_, k, sh, de)] = sc.load(
-                            name, _overrides(n_, k, sh, de, actuator, duration_s))
-    say = (lambda msg: print(f"[bench] {msg}", file=sys.stderr, flush=True)) if progress else (lambda msg: None)
+    bases = {name: config.load(name) for name in scenarios}
+    cells = grid(scenarios, Ns, ks, shootings, derivs)
+    loaded = {c: bases[c.scenario].with_values(c.values(actuator, duration_s)) for c in cells}
+    say = log.info if progress else (lambda *a: None)
     machine = machine_info()
     t_start = time.perf_counter()
     rows: list[dict[str, Any]] = []
-    for name in scenarios:
-        # warm-up: compile (or load) every variant's kernels before timing anything
-        for sh in shootings:
-            for de in derivs:
+    bar = progress_bar(desc="bench", total=len(cells) + (len(scenarios) * len(Ns) if ipopt else 0),
+                       unit="cell", enabled=None if progress else False)
+    for (name, n_), group in itertools.groupby(cells, key=lambda c: (c.scenario, c.N)):
+        group = list(group)
+        if n_ == Ns[0]:  # warm-up: compile (or load) every variant's kernels before timing anything
+            for sh, de in itertools.product(shootings, derivs):
                 try:
-                    s = sc.load(name, _overrides(Ns[0], ks[0], sh, de, actuator, _WARMUP_S))
-                    sc.build(s).simulate()
+                    warm = BenchCell(name, Ns[0], ks[0], sh, de).values(actuator, _WARMUP_S)
+                    build(bases[name].with_values(warm)).simulate()
                 except Exception as e:  # noqa: BLE001 - reported by the cells themselves
-                    say(f"warm-up {name} {sh}/{de} failed: {e}")
-        for n_ in Ns:
-            ipopt_row: dict[str, Any] | None = None
-            if ipopt:
-                s = loaded[(name, n_, ks[0], shootings[0], derivs[0])]
-                base = dict(scenario=s.name, solver="ipopt", N=n_, kmax=None, shooting="-",
-                            derivatives="-")
-                try:
-                    built = sc.build(s)
-                    res, wall = _run_cell(built, _ipopt_controller(built))
-                    row = {**base, **_summarise(res, built, wall)}
-                except Exception as e:  # noqa: BLE001 - a failing cell must not stop the benchmark
-                    row = {**base, **_failed_row(e)}
-                rows.append(row)
-                ipopt_row = row
-                say(f"{name} N={n_} ipopt: median {row.get('update_median_us', float('nan')):.0f} us, "
-                    f"J_cl {row.get('J_cl', float('nan')):.6g}, wall {row.get('wall_s', float('nan')):.1f} s")
-            for k in ks:
-                for sh in shootings:
-                    for de in derivs:
-                        s = loaded[(name, n_, k, sh, de)]
-                        base = dict(scenario=s.name, solver="cgmres", N=n_, kmax=k, shooting=sh,
-                                    derivatives=de)
-                        try:
-                            built = sc.build(s)
-                            res, wall = _run_cell(built, built.controller)
-                            row = {**base, **_summarise(res, built, wall)}
-                        except Exception as e:  # noqa: BLE001
-                            row = {**base, **_failed_row(e)}
-                        row["_ipopt"] = ipopt_row
-                        rows.append(row)
-                        say(f"{name} N={n_} kmax={k} {sh}/{de}: median "
-                            f"{row.get('update_median_us', float('nan')):.1f} us, ||F|| max "
-                            f"{row.get('F_max', float('nan')):.3g}, final error "
-                            f"{row.get('final_error_m', float('nan')):.4f} m"
-                            + (f" DIVERGED: {'; '.join(row['_reasons'])}" if row["_reasons"] else ""))
+                    say("warm-up %s %s/%s failed: %s", name, sh, de, e)
+        ipopt_row: dict[str, Any] | None = None
+        if ipopt:
+            s = loaded[group[0]]
+            row = dict(scenario=s.name, solver="ipopt", N=n_, kmax=None, shooting="-", derivatives="-")
+            try:
+                built = build(s)
+                res, wall = _run_cell(built, _ipopt_controller(built))
+                row.update(_summarise(res, built, wall))
+            except Exception as e:  # noqa: BLE001 - a failing cell must not stop the benchmark
+                row.update(_failed_row(e))
+            rows.append(row)
+            ipopt_row = row
+            bar.update(1)
+            say("%s N=%d ipopt: median %.0f us, J_cl %.6g, wall %.1f s", name, n_,
+                row.get("update_median_us", float("nan")), row.get("J_cl", float("nan")),
+                row.get("wall_s", float("nan")))
+        for cell in group:
+            s = loaded[cell]
+            row = dict(scenario=s.name, solver="cgmres", N=cell.N, kmax=cell.kmax,
+                       shooting=cell.shooting, derivatives=cell.derivatives)
+            try:
+                built = build(s)
+                res, wall = _run_cell(built, built.controller)
+                row.update(_summarise(res, built, wall))
+            except Exception as e:  # noqa: BLE001
+                row.update(_failed_row(e))
+            row["_ipopt"] = ipopt_row
+            rows.append(row)
+            bar.update(1)
+            say("%s N=%d kmax=%d %s/%s: median %.1f us, ||F|| max %.3g, final error %.4f m%s", name,
+                cell.N, cell.kmax, cell.shooting, cell.derivatives,
+                row.get("update_median_us", float("nan")), row.get("F_max", float("nan")),
+                row.get("final_error_m", float("nan")),
+                f" DIVERGED: {'; '.join(row['_reasons'])}" if row["_reasons"] else "")
+    bar.close()
     grid_s = time.perf_counter() - t_start
-    table = _finish_table(rows, full_duration={name: sc.load(name).simulation.duration_s for name in scenarios})
+    full_duration = {name: base.simulation.duration_s for name, base in bases.items()}
+    table = _finish_table(rows, full_duration=full_duration)
     startup_df = None
     if startup:
         fams = tuple(startup_families) if startup_families is not None else \
@@ -514,10 +532,11 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
     else:
         startup_wall = 0.0
     machine["load_avg_end"] = machine_info().get("load_avg")
-    config = dict(scenarios=list(scenarios), N=list(Ns), kmax=list(ks), shooting=list(shootings),
-                  derivatives=list(derivs), duration_s=duration_s, actuator=actuator, ipopt=bool(ipopt),
-                  startup=bool(startup), grid_wall_s=grid_s, startup_wall_s=startup_wall)
-    result = BenchmarkResult(table=table, startup=startup_df, machine=machine, config=config)
+    options = dict(scenarios=list(scenarios), N=list(Ns), kmax=list(ks), shooting=list(shootings),
+                   derivatives=list(derivs), duration_s=duration_s, actuator=actuator, ipopt=bool(ipopt),
+                   startup=bool(startup), grid_wall_s=grid_s, startup_wall_s=startup_wall,
+                   scenario_duration_s=full_duration)
+    result = BenchmarkResult(table=table, startup=startup_df, machine=machine, config=options)
     if out_dir is not None:
         result.save(out_dir)
     return result
@@ -570,398 +589,6 @@ def _finish_table(rows: list[dict[str, Any]], full_duration: dict[str, float]) -
     df["kmax"] = df["kmax"].astype("Int64")
     df["n_updates"] = df["n_updates"].astype("Int64")
     return df
-
-
-# ----------------------------------------------------------------------------------------------
-# Analysis
-# ----------------------------------------------------------------------------------------------
-
-
-def linearity(table: pd.DataFrame) -> pd.DataFrame:
-    """Least-squares fit ``median update time = a + b N`` per (scenario, solver, kmax, shooting,
-    derivatives) over the N of the table (at least 3 values): ``a_us``, ``b_us_per_N``, ``r2``,
-    the largest relative deviation from the fit and ``t(N_max) / t(N_min)``."""
-    import pandas as pd
-
-    rows = []
-    ok = table[~table["diverged"].astype(bool)]
-    keys = ["scenario", "solver", "kmax", "shooting", "derivatives"]
-    for key, g in ok.groupby(keys, dropna=False, sort=False):
-        g = g.sort_values("N")
-        n = g["N"].to_numpy(float)
-        y = g["update_median_us"].to_numpy(float)
-        m = np.isfinite(y)
-        n, y = n[m], y[m]
-        if np.unique(n).size < 3:
-            continue
-        b, a = np.polyfit(n, y, 1)
-        fit = a + b * n
-        ss_res = float(np.sum((y - fit) ** 2))
-        ss_tot = float(np.sum((y - y.mean()) ** 2))
-        rows.append({**dict(zip(keys, key)), "N_range": f"{int(n.min())}-{int(n.max())}", "a_us": a,
-                     "b_us_per_N": b, "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0,
-                     "max_rel_dev": float(np.max(np.abs(y - fit) / y)),
-                     "ratio_Nmax_Nmin": y[-1] / y[0], "N_ratio": n[-1] / n[0]})
-    df = pd.DataFrame(rows)
-    if not df.empty:
-        df["kmax"] = df["kmax"].astype("Int64")
-    return df
-
-
-def _targets(table: pd.DataFrame, startup: pd.DataFrame | None, lin: pd.DataFrame) -> list[dict[str, Any]]:
-    """Issue 3's targets with the measured values: ``{"target", "measured", "met"}`` (met: True,
-    False or None where the run did not measure it)."""
-    out: list[dict[str, Any]] = []
-    cg = table[table["solver"] == "cgmres"]
-
-    def add(target, measured, met):
-        out.append({"target": target, "measured": measured, "met": met})
-
-    for name, limit in TARGET_UPDATE_US.items():
-        label = "scenario 1" if name == "direct" else "scenario 2"
-        sel = cg[(cg["scenario"] == name) & (cg["N"] == 50) & (cg["kmax"] == 5)]
-        if sel.empty:
-            add(f"{label} ({name}), N=50, kmax=5: median update <= {limit:g} us", "not run", None)
-            continue
-        parts = [f"{r.shooting}/{r.derivatives} {r.update_median_us:.1f} us" for r in sel.itertuples()]
-        best = float(sel["update_median_us"].min())
-        paper = sel[(sel["shooting"] == "single") & (sel["derivatives"] == "fd")]
-        met = bool((paper if not paper.empty else sel)["update_median_us"].max() <= limit)
-        add(f"{label} ({name}), N=50, kmax=5: median update <= {limit:g} us (single/fd)",
-            ", ".join(parts) + f" (best {best:.1f} us)", met)
-    sp = cg["speedup_vs_ipopt"].astype(float)
-    if sp.notna().any():
-        worst = cg.loc[sp.idxmin()]
-        d = cg[(cg["N"] == 50) & (cg["kmax"] == 5)]
-        add(f"C/GMRES >= {TARGET_SPEEDUP:g}x faster per update than IPOPT (same run, every cell)",
-            f"min {sp.min():.0f}x ({worst.scenario} N={worst.N} kmax={worst.kmax} "
-            f"{worst.shooting}/{worst.derivatives}), median {sp.median():.0f}x"
-            + (f", N=50 kmax=5: {d['speedup_vs_ipopt'].min():.0f}-{d['speedup_vs_ipopt'].max():.0f}x"
-               if not d.empty else ""),
-            bool(sp.min() >= TARGET_SPEEDUP))
-    else:
-        add(f"C/GMRES >= {TARGET_SPEEDUP:g}x faster than IPOPT", "IPOPT not run", None)
-    for name in dict.fromkeys(cg["scenario"]):
-        sel = cg[cg["scenario"] == name]["J_diff_pct"].astype(float)
-        if sel.notna().any():
-            worst = float(sel.abs().max())
-            add(f"{name}: closed-loop cost within {TARGET_COST_PCT:g} % of IPOPT (ideal actuators, every cell)",
-                f"max abs(J/J_ipopt - 1) {worst:.3f} %, median {float(sel.abs().median()):.3f} %",
-                bool(worst <= TARGET_COST_PCT))
-        else:
-            add(f"{name}: closed-loop cost within {TARGET_COST_PCT:g} % of IPOPT", "IPOPT not run", None)
-    lc = lin[lin["solver"] == "cgmres"] if not lin.empty else lin
-    if not lc.empty:
-        worst = lc.loc[lc["r2"].idxmin()]
-        add(f"update time linear in N up to {int(table['N'].max())} (fit a + b N, R^2 >= {TARGET_LINEAR_R2})",
-            f"R^2 min {lc['r2'].min():.4f} ({worst.scenario} kmax={worst.kmax} {worst.shooting}/"
-            f"{worst.derivatives}), median {lc['r2'].median():.4f}; t(N_max)/t(N_min) "
-            f"{lc['ratio_Nmax_Nmin'].min():.2f}-{lc['ratio_Nmax_Nmin'].max():.2f} for N ratio "
-            f"{lc['N_ratio'].iloc[0]:.0f}",
-            bool(lc["r2"].min() >= TARGET_LINEAR_R2))
-    else:
-        add("update time linear in N", "fewer than 3 N values", None)
-    if startup is not None and not startup.empty and "first_total_s" in startup:
-        f, c = startup["first_total_s"].astype(float), startup["cached_total_s"].astype(float)
-        add(f"first run (derivation + compile + first update) < {TARGET_FIRST_RUN_S:g} s",
-            f"max {f.max():.2f} s, min {f.min():.2f} s (subprocess wall max "
-            f"{startup['first_wall_s'].astype(float).max():.2f} s)", bool(f.max() < TARGET_FIRST_RUN_S))
-        add(f"cached start (import + build + first update) < {TARGET_CACHED_S:g} s",
-            f"max {c.max():.2f} s, min {c.min():.2f} s (subprocess wall max "
-            f"{startup['cached_wall_s'].astype(float).max():.2f} s)", bool(c.max() < TARGET_CACHED_S))
-    else:
-        add("first-run compile < 10 s, cached start < 1 s", "not measured", None)
-    dv = table[table["diverged"].astype(bool)]
-    add("no divergence in any cell", f"{len(dv)} of {len(table)} cells diverged", bool(dv.empty))
-    return out
-
-
-# ----------------------------------------------------------------------------------------------
-# Result object
-# ----------------------------------------------------------------------------------------------
-
-
-def _fmt(v, spec: str = ".3g") -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)) or type(v).__name__ == "NAType":
-        return "-"
-    if isinstance(v, (bool, np.bool_)):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return format(float(v), spec)
-    return str(v).replace("|", "\\|")
-
-
-def _md_table(df: pd.DataFrame, cols: Sequence[tuple[str, str, str]]) -> list[str]:
-    lines = ["| " + " | ".join(h for _, h, _ in cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-    for r in df.to_dict("records"):
-        lines.append("| " + " | ".join(_fmt(r.get(k), spec) for k, _, spec in cols) + " |")
-    return lines
-
-
-_MD_COLS = (
-    ("scenario", "scenario", ""), ("solver", "solver", ""), ("N", "N", ""), ("kmax", "kmax", ""),
-    ("shooting", "shooting", ""), ("derivatives", "deriv.", ""),
-    ("update_median_us", "update median (us)", ".1f"), ("update_p99_us", "p99 (us)", ".1f"),
-    ("update_max_us", "max (us)", ".0f"), ("F_median", "‖F‖ median", ".2e"), ("F_max", "‖F‖ max", ".2e"),
-    ("J_diff_pct", "J_cl vs IPOPT (%)", "+.3f"), ("final_error_m", "final error (m)", ".4f"),
-    ("final_error_diff_m", "Δ final error vs IPOPT (m)", "+.1e"),
-    ("speedup_vs_ipopt", "speed-up vs IPOPT", ".0f"), ("diverged", "diverged", ""), ("reason", "reason", ""),
-)
-
-
-@dataclass
-class BenchmarkResult:
-    """What :func:`run_benchmark` measured.
-
-    Attributes
-    ----------
-    table : pandas.DataFrame
-        One row per cell (C/GMRES) and per (scenario, N) for IPOPT; columns :data:`COLUMNS`.
-    startup : pandas.DataFrame or None
-        First-run and cached start-up per scenario and family (:func:`measure_startup`).
-    machine : dict
-        CPU model, cores, load average at start and end, versions, git commit.
-    config : dict
-        The grid and options of the run, and its wall times.
-    """
-
-    table: pd.DataFrame
-    startup: pd.DataFrame | None = None
-    machine: dict[str, Any] = field(default_factory=dict)
-    config: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def linearity(self) -> pd.DataFrame:
-        """Linear fits of the median update time against N (:func:`linearity`)."""
-        return linearity(self.table)
-
-    @property
-    def targets(self) -> list[dict[str, Any]]:
-        """Issue 3's targets with the measured values (reported, not asserted)."""
-        return _targets(self.table, self.startup, self.linearity)
-
-    @property
-    def diverged(self) -> pd.DataFrame:
-        """The rows of the cells that diverged."""
-        return self.table[self.table["diverged"].astype(bool)]
-
-    def to_csv(self) -> str:
-        """The table as CSV (one line per cell, column names with units)."""
-        return self.table.to_csv(index=False, float_format="%.6g")
-
-    def to_markdown(self, full: bool = True) -> str:
-        """Markdown report: machine, definitions, targets, start-up, linearity, and the table."""
-        m, c = self.machine, self.config
-        L: list[str] = ["# spacempc benchmark: C/GMRES vs IPOPT", ""]
-        L.append(f"- machine: {m.get('cpu', '?')}, {m.get('cores', '?')} logical cores; load average at "
-                 f"start {m.get('load_avg', '?')}, at end {m.get('load_avg_end', '?')} (shared machine: "
-                 "medians and p99 are the robust figures)")
-        L.append(f"- software: Python {m.get('python')}, numpy {m.get('numpy')}, numba {m.get('numba')}, "
-                 f"CasADi {m.get('casadi')}; commit {m.get('commit', '?')}")
-        dur = c.get("duration_s")
-        L.append(f"- grid: scenarios {c.get('scenarios')}, N {c.get('N')}, kmax {c.get('kmax')}, shooting "
-                 f"{c.get('shooting')}, derivatives {c.get('derivatives')}; actuator `{c.get('actuator')}`; "
-                 f"duration {'scenario default (direct 30 s, cooperative 80 s)' if dur is None else f'{dur} s'}; "
-                 f"dt 0.01 s; IPOPT {'on' if c.get('ipopt') else 'off'} (once per scenario and N)")
-        if c.get("grid_wall_s") is not None:
-            L.append(f"- wall time: grid {c['grid_wall_s']:.0f} s, start-up probes "
-                     f"{c.get('startup_wall_s', 0.0):.0f} s; cells run sequentially in one process")
-        L += ["", "Definitions: update time = wall time of the public `update(t, x)` "
-              "(`controller.stats.update_time_s`), the same for IPOPT, after a 0.1 s warm-up run per "
-              "variant (numba compilation not timed); ‖F‖ = optimality residual of the held solution; "
-              "J_cl = Σ_k dt · ½[(x_k−x_f)ᵀQ(x_k−x_f) + u_kᵀRu_k (+ w_gap Σ(x_i−x_j−gap)², chain)] along "
-              "the closed loop, without the solver's dummy-input terms, compared with the IPOPT run "
-              "of the same scenario and N; final error = |x_final(passive body) − target|; speed-up = "
-              "IPOPT median / cell median. Diverged: non-finite input/state/‖F‖; residual blow-up "
-              f"(‖F‖ > {BLOWUP_ANYWHERE:g} anywhere, or > {BLOWUP_FINAL:g} in the last "
-              f"{100 * FINAL_WINDOW:g} % of a run of >= {BLOWUP_FINAL_MIN_DURATION_S:g} s); "
-              "target missed (full-duration run ending outside the 2 % settling band, 0.5 m, or more than "
-              "that band behind IPOPT); exception.", ""]
-        L += ["## Targets (measured, not asserted)", "", "| target | measured | met |", "|---|---|---|"]
-        for t in self.targets:
-            met = "n/a" if t["met"] is None else ("**yes**" if t["met"] else "**NO**")
-            L.append(f"| {t['target']} | {t['measured']} | {met} |")
-        L.append("")
-        dv = self.diverged
-        L.append("## Divergent cells")
-        L.append("")
-        if dv.empty:
-            L.append("None.")
-        else:
-            L += _md_table(dv, [(k, h, s) for k, h, s in _MD_COLS if k in (
-                "scenario", "solver", "N", "kmax", "shooting", "derivatives", "F_max", "final_error_m", "reason")])
-        L.append("")
-        if self.startup is not None and not self.startup.empty:
-            L += ["## Start-up (fresh subprocess, N=50, kmax=5)", "",
-                  "First run: empty `SPACEMPC_CACHE_DIR` and `NUMBA_CACHE_DIR` (derivation, code generation, "
-                  "numba compilation, first update); cached: the same again in a new process. In-process "
-                  "phases, then the whole subprocess (interpreter start-up included).", ""]
-            cols = [("scenario", "scenario", ""), ("shooting", "shooting", ""), ("derivatives", "deriv.", ""),
-                    ("first_derive_s", "derive (s)", ".2f"), ("first_build_s", "first: build (s)", ".2f"),
-                    ("first_first_update_s", "first: init+update (s)", ".2f"),
-                    ("first_total_s", "first: total (s)", ".2f"), ("first_wall_s", "first: wall (s)", ".2f"),
-                    ("cached_import_s", "cached: import (s)", ".2f"), ("cached_build_s", "cached: build (s)", ".2f"),
-                    ("cached_first_update_s", "cached: init+update (s)", ".3f"),
-                    ("cached_total_s", "cached: total (s)", ".2f"), ("cached_wall_s", "cached: wall (s)", ".2f"),
-                    ("error", "error", "")]
-            L += _md_table(self.startup, [x for x in cols if x[0] in self.startup.columns])
-            L.append("")
-        lin = self.linearity
-        if not lin.empty:
-            L += ["## Update time against N (fit: median = a + b N)", ""]
-            L += _md_table(lin, [("scenario", "scenario", ""), ("solver", "solver", ""), ("kmax", "kmax", ""),
-                                 ("shooting", "shooting", ""), ("derivatives", "deriv.", ""),
-                                 ("a_us", "a (us)", ".2f"), ("b_us_per_N", "b (us/N)", ".3f"),
-                                 ("r2", "R²", ".4f"), ("max_rel_dev", "max rel. dev.", ".3f"),
-                                 ("ratio_Nmax_Nmin", "t(N_max)/t(N_min)", ".2f")])
-            L.append("")
-        L += ["## All cells", ""]
-        tab = self.table if full else self.table[(self.table["N"] == 50) | (self.table["solver"] == "ipopt")]
-        L += _md_table(tab, _MD_COLS)
-        L += ["", "Machine-readable: `bench.csv` (every column, including ‖F‖ max over the last 20 % of the run, "
-              "J_cl itself, mean GMRES iterations, cell wall time); figure: `update_time_vs_N.png`.", ""]
-        return "\n".join(L)
-
-    def figure_png(self) -> bytes:
-        """The figure of :func:`plot_update_time_vs_N` as PNG bytes."""
-        buf = io.BytesIO()
-        fig = plot_update_time_vs_N(self.table)
-        try:
-            fig.savefig(buf, format="png", dpi=120)
-        finally:
-            import matplotlib.pyplot as plt
-
-            plt.close(fig)
-        return buf.getvalue()
-
-    def save(self, out_dir: str | os.PathLike, figure: bool = True) -> Path:
-        """Write ``bench.csv``, ``bench.md``, ``update_time_vs_N.png`` (and ``startup.csv`` when
-        start-up was measured) into ``out_dir``.
-
-        Everything is rendered in memory first, then each file is written to a temporary file in
-        ``out_dir`` and renamed over its final name, so an error leaves the previous files
-        untouched and a reader never sees a partial file. Other files in ``out_dir`` are kept.
-        Returns the directory.
-        """
-        from spacempc.scenario import OutputError
-
-        out = _check_out_dir(out_dir)
-        files: dict[str, bytes] = {"bench.csv": self.to_csv().encode(), "bench.md": self.to_markdown().encode()}
-        if self.startup is not None and not self.startup.empty:
-            files["startup.csv"] = self.startup.to_csv(index=False, float_format="%.6g").encode()
-        if figure:
-            files["update_time_vs_N.png"] = self.figure_png()
-        tmps: list[tuple[str, Path]] = []
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            for name, data in files.items():
-                fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out)
-                tmps.append((name, Path(tmp)))
-                with os.fdopen(fd, "wb") as fh:
-                    fh.write(data)
-                os.chmod(tmp, 0o666 & ~_umask())
-            for name, tmp in tmps:
-                os.replace(tmp, out / name)
-        except OSError as e:
-            for _, tmp in tmps:
-                tmp.unlink(missing_ok=True)
-            raise OutputError(f"--out {out_dir}: cannot write the benchmark: {e.strerror or e}") from None
-        return out
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _check_out_dir(out_dir: str | os.PathLike) -> Path:
-    from spacempc.scenario import OutputError
-
-    out = Path(out_dir).expanduser().absolute()
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"--out {out_dir}: exists and is not a directory")
-    for anc in (out, *out.parents):
-        if anc.exists():
-            if not anc.is_dir():
-                raise OutputError(f"--out {out_dir}: {anc} is a file, not a directory")
-            if not os.access(anc, os.W_OK | os.X_OK):
-                raise OutputError(f"--out {out_dir}: {anc} is not writable")
-            break
-    return out
-
-
-# ----------------------------------------------------------------------------------------------
-# Figure
-# ----------------------------------------------------------------------------------------------
-
-
-def plot_update_time_vs_N(table: pd.DataFrame, fig=None):
-    """Median update time against N: one column per scenario; top row C/GMRES on linear axes
-    (one colour per shooting/derivatives family, one line style per kmax, a thin least-squares
-    line through the kmax = 5 points or the middle kmax, extended to N = 0), bottom row the same
-    medians with IPOPT on a logarithmic axis. Returns the matplotlib Figure (Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    scen = list(dict.fromkeys(table["scenario"]))
-    if fig is None:
-        fig, axes = plt.subplots(2, len(scen), figsize=(6.0 * len(scen), 8.0), squeeze=False)
-    else:
-        axes = np.array(fig.subplots(2, len(scen), squeeze=False))
-    cg = table[(table["solver"] == "cgmres") & ~table["diverged"].astype(bool)]
-    ip = table[(table["solver"] == "ipopt") & ~table["diverged"].astype(bool)]
-    fams = list(dict.fromkeys(zip(cg["shooting"], cg["derivatives"])))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    ks = sorted(int(k) for k in cg["kmax"].dropna().unique())
-    styles = ["-", "--", ":", "-."]
-    k_fit = 5 if 5 in ks else (ks[len(ks) // 2] if ks else None)
-    for j, name in enumerate(scen):
-        top, bottom = axes[0, j], axes[1, j]
-        for fi, fam in enumerate(fams):
-            col = colours[fi % len(colours)]
-            for ki, k in enumerate(ks):
-                g = cg[(cg["scenario"] == name) & (cg["shooting"] == fam[0]) & (cg["derivatives"] == fam[1])
-                       & (cg["kmax"] == k)].sort_values("N")
-                if g.empty:
-                    continue
-                n = g["N"].to_numpy(float)
-                y = g["update_median_us"].to_numpy(float)
-                label = f"{fam[0]}/{fam[1]} kmax={k}"
-                top.plot(n, y, styles[ki % len(styles)], color=col, marker="o", ms=3, label=label)
-                if k == k_fit:
-                    if n.size >= 2:
-                        b, a = np.polyfit(n, y, 1)
-                        nn = np.linspace(0, n.max(), 50)
-                        top.plot(nn, a + b * nn, color=col, lw=0.6, alpha=0.6)
-                bottom.semilogy(n, y, styles[ki % len(styles)], color=col, marker="o", ms=3)
-        g = ip[ip["scenario"] == name].sort_values("N")
-        if not g.empty:
-            bottom.semilogy(g["N"], g["update_median_us"], "k-s", ms=4, label="IPOPT (exact NMPC)")
-        lim = TARGET_UPDATE_US.get(name)
-        if lim is not None:
-            top.axhline(lim, color="grey", lw=0.8, ls=":")
-            top.annotate(f"target {lim:g} us at N=50", (0.01, lim), xycoords=("axes fraction", "data"),
-                         fontsize=7, color="grey", va="bottom")
-        top.set_title(f"{name}: C/GMRES median update time (thin: linear fit, kmax={k_fit})", fontsize=9)
-        top.set_xlabel("N (horizon steps)")
-        top.set_ylabel("update time (us)")
-        top.set_xlim(left=0)
-        top.set_ylim(bottom=0)
-        top.grid(True, alpha=0.3)
-        bottom.set_title(f"{name}: C/GMRES and IPOPT (log scale)", fontsize=9)
-        bottom.set_xlabel("N (horizon steps)")
-        bottom.set_ylabel("update time (us)")
-        bottom.grid(True, which="both", alpha=0.3)
-        top.legend(fontsize=6, ncol=2)
-        if not g.empty:
-            bottom.legend(fontsize=7)
-    fig.tight_layout()
-    return fig
 
 
 # ----------------------------------------------------------------------------------------------

@@ -54,6 +54,7 @@ import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import sys
@@ -68,8 +69,14 @@ from typing import Any
 
 import numpy as np
 
-from spacempc import scenario as sc
-from spacempc.scenario import OutputError, ScenarioError
+from spacempc import config
+from spacempc.config.errors import ScenarioError, num, show, suggest
+from spacempc.config.loading import looks_like_path, set_dotted
+from spacempc.config.render import toml_literal
+from spacempc.factories import build
+from spacempc.io import OutputError, atomic_write, write_json
+from spacempc.progress import progress as progress_bar
+from spacempc.sim import metrics as mx
 
 __all__ = ["CampaignError", "CampaignSpec", "Dispersion", "Criteria", "load_spec", "loads_spec",
            "list_builtin", "run_campaign", "run_one", "summarize", "plot_campaign", "METRIC_COLUMNS",
@@ -78,15 +85,14 @@ __all__ = ["CampaignError", "CampaignSpec", "Dispersion", "Criteria", "load_spec
 #: Distributions of a dispersion.
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 
-#: Metrics kept per run (from :meth:`spacempc.sim.result.Result.metrics`), in column order.
-METRIC_COLUMNS = ("completed", "clean", "final_error_m", "settling_time_s", "overshoot_m",
-                  "final_speed_mps", "max_gap_error_m", "impulse_Ns", "firings", "time_both_on_s",
-                  "max_residual", "median_residual", "n_ok", "n_degraded", "n_failed", "n_samples")
-_BOOL_COLS = ("completed", "clean", "success")
-_INT_COLS = ("run_id", "seed", "firings", "n_ok", "n_degraded", "n_failed", "n_samples")
-_HIST_METRICS = ("final_error_m", "impulse_Ns", "firings", "settling_time_s")
-_PCT_METRICS = ("final_error_m", "settling_time_s", "impulse_Ns", "firings", "final_speed_mps",
-                "max_gap_error_m", "max_residual")
+log = logging.getLogger("spacempc")
+
+#: Metrics kept per run (the :class:`~spacempc.sim.metrics.Metrics` shown by ``"campaign"``).
+METRIC_COLUMNS = mx.names("campaign")
+_BOOL_COLS = ("success", *(m for m in METRIC_COLUMNS if mx.kind(m) == "bool"))
+_INT_COLS = ("run_id", "seed", *(m for m in METRIC_COLUMNS if mx.kind(m) == "int"))
+_HIST_METRICS = mx.names("histogram")
+_PCT_METRICS = mx.names("percentile")
 
 
 class CampaignError(ScenarioError):
@@ -198,8 +204,10 @@ class Criteria:
             why.append("did not complete")
         if self.require_clean and not row.get("clean"):
             why.append(f"not clean ({row.get('n_degraded')} degraded, {row.get('n_failed')} failed updates)")
-        for name in ("final_error_m", "settling_time_s", "final_speed_mps", "max_gap_error_m"):
-            lim = getattr(self, f"{name}_max")
+        for f in dataclasses.fields(self):
+            if not f.name.endswith("_max"):
+                continue
+            name, lim = f.name[: -len("_max")], getattr(self, f.name)
             if lim is None:
                 continue
             v = row.get(name)
@@ -232,8 +240,8 @@ class CampaignSpec:
     source: str | None = field(default=None, compare=False, repr=False)
 
     @property
-    def scenario(self) -> sc.Scenario:
-        return sc.from_dict(self.base, source=self.scenario_ref)
+    def scenario(self) -> config.Scenario:
+        return config.from_dict(self.base, source=self.scenario_ref)
 
     def run_seed(self, run_id: int) -> int:
         """The measurement-noise seed of run ``run_id`` (also its identifier in reports)."""
@@ -257,11 +265,17 @@ class CampaignSpec:
                 values[d.path] = d.draw(rng, None)
         return values
 
+    def run_values(self, run_id: int) -> dict[str, Any]:
+        """The typed values of run ``run_id`` on top of :attr:`base` (draws, then its noise seed)."""
+        return {**self.draws(run_id), "faults.noise_seed": self.run_seed(run_id)}
+
     def run_overrides(self, run_id: int) -> list[str]:
-        """The ``--set`` list of run ``run_id`` on top of :attr:`base` (draws, then its noise seed)."""
-        out = [f"{k}={sc._toml_value(v)}" for k, v in self.draws(run_id).items()]
-        out.append(f"faults.noise_seed={self.run_seed(run_id)}")
-        return out
+        """:meth:`run_values` as the ``--set`` list that reproduces the run with ``spacempc run``."""
+        return [f"{k}={toml_literal(v)}" for k, v in self.run_values(run_id).items()]
+
+    def run_scenario(self, run_id: int) -> config.Scenario:
+        """The validated scenario of run ``run_id``."""
+        return scenario_with(self.base, self.run_values(run_id), source=self.scenario_ref)
 
     def fingerprint(self) -> str:
         """Hash of everything that determines the runs (not the criteria nor ``runs``)."""
@@ -304,7 +318,7 @@ def load_spec(name_or_path: str | os.PathLike) -> CampaignSpec:
     except FileNotFoundError:
         names = list_builtin()
         hint = f"; built-in campaigns: {', '.join(names)}" if names else ""
-        raise _err(f"no such campaign spec file{sc._suggest(text_path, names)}{hint}", source=source) from None
+        raise _err(f"no such campaign spec file{suggest(text_path, names)}{hint}", source=source) from None
     except IsADirectoryError:
         raise _err("is a directory, expected a .toml file", source=source) from None
     except OSError as e:
@@ -340,7 +354,7 @@ def _table(data, name, required=False) -> dict:
             raise _err(f"missing section [{name}]", key=name)
         return {}
     if not isinstance(v, Mapping):
-        raise _err(f"expected a [{name}] table, got {sc._show(v)}", key=name)
+        raise _err(f"expected a [{name}] table, got {show(v)}", key=name)
     return dict(v)
 
 
@@ -348,7 +362,7 @@ def _unknown(table: Mapping, allowed: Iterable[str], where: str) -> None:
     allowed = sorted(allowed)
     for k in table:
         if k not in allowed:
-            raise _err(f"unknown key{sc._suggest(k, allowed)}; keys: {', '.join(allowed)}", key=f"{where}.{k}")
+            raise _err(f"unknown key{suggest(k, allowed)}; keys: {', '.join(allowed)}", key=f"{where}.{k}")
 
 
 def _number(v, key, *, lo=None, strict=False, integer=False, none_ok=False):
@@ -356,28 +370,28 @@ def _number(v, key, *, lo=None, strict=False, integer=False, none_ok=False):
         return None
     if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
         what = "an integer" if integer else "a number"
-        raise _err(f"expected {what}{'' if lo is None else (' >' if strict else ' >=') + ' ' + sc._num(lo)}, "
-                   f"got {sc._show(v)}", key=key)
+        raise _err(f"expected {what}{'' if lo is None else (' >' if strict else ' >=') + ' ' + num(lo)}, "
+                   f"got {show(v)}", key=key)
     if not integer:
         if not math.isfinite(float(v)):
-            raise _err(f"expected a finite number, got {sc._show(v)}", key=key)
+            raise _err(f"expected a finite number, got {show(v)}", key=key)
         v = float(v)
     if lo is not None and (v <= lo if strict else v < lo):
-        raise _err(f"expected a number {'>' if strict else '>='} {sc._num(lo)}, got {sc._show(v)}", key=key)
+        raise _err(f"expected a number {'>' if strict else '>='} {num(lo)}, got {show(v)}", key=key)
     return v
 
 
 def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
     for s in data:
         if s not in _SPEC_KEYS:
-            raise _err(f"unknown section [{s}]{sc._suggest(s, _SPEC_KEYS)}; sections: "
+            raise _err(f"unknown section [{s}]{suggest(s, _SPEC_KEYS)}; sections: "
                        f"{', '.join(_SPEC_KEYS)}", key=str(s))
     camp = _table(data, "campaign", required=True)
     _unknown(camp, _SPEC_KEYS["campaign"], "campaign")
     ref = camp.get("scenario")
     if not isinstance(ref, str) or not ref:
         raise _err(f"expected a built-in scenario name or a .toml path, got "
-                   f"{'nothing' if ref is None else sc._show(ref)}", key="campaign.scenario")
+                   f"{'nothing' if ref is None else show(ref)}", key="campaign.scenario")
     seed = _number(camp.get("seed", 0), "campaign.seed", lo=0, integer=True)
     if seed >= 2**128:
         raise _err(f"expected an integer < 2**128, got {seed}", key="campaign.seed")
@@ -386,20 +400,20 @@ def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
         raise _err(f"expected at most 10000000 runs, got {runs}", key="campaign.runs")
     overrides = camp.get("set", [])
     if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
-        raise _err(f'expected a list of "section.key=value" strings, got {sc._show(overrides)}',
+        raise _err(f'expected a list of "section.key=value" strings, got {show(overrides)}',
                    key="campaign.set")
     name = camp.get("name", Path(ref).stem)
     desc = camp.get("description", "")
     for k, v in (("name", name), ("description", desc)):
         if not isinstance(v, str) or (k == "name" and not v):
-            raise _err(f"expected a non-empty string, got {sc._show(v)}", key=f"campaign.{k}")
+            raise _err(f"expected a non-empty string, got {show(v)}", key=f"campaign.{k}")
 
     # the scenario, with the shared overrides
     scen_path = ref
-    if sc._looks_like_path(ref) and base_dir is not None and not Path(ref).is_absolute():
+    if looks_like_path(ref) and base_dir is not None and not Path(ref).is_absolute():
         scen_path = str(Path(base_dir) / ref)
     try:
-        scenario = sc.load(scen_path, overrides)
+        scenario = config.load(scen_path, overrides)
     except ScenarioError as e:
         raise _err(f"campaign.scenario = {ref!r}: {e}", key=None) from None
     base = scenario.to_dict()
@@ -413,7 +427,7 @@ def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
         v = crit_raw[f.name]
         if f.name.startswith("require_"):
             if not isinstance(v, bool):
-                raise _err(f"expected true or false, got {sc._show(v)}", key=f"criteria.{f.name}")
+                raise _err(f"expected true or false, got {show(v)}", key=f"criteria.{f.name}")
             crit[f.name] = v
         else:
             crit[f.name] = _number(v, f"criteria.{f.name}", lo=0.0)
@@ -421,12 +435,12 @@ def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
 
     disp_raw = data.get("dispersion", [])
     if not isinstance(disp_raw, list):
-        raise _err(f"expected [[dispersion]] tables, got {sc._show(disp_raw)}", key="dispersion")
+        raise _err(f"expected [[dispersion]] tables, got {show(disp_raw)}", key="dispersion")
     dispersions = []
     for i, d in enumerate(disp_raw):
         where = f"dispersion[{i}]"
         if not isinstance(d, Mapping):
-            raise _err(f"expected a table, got {sc._show(d)}", key=where)
+            raise _err(f"expected a table, got {show(d)}", key=where)
         dispersions.append(_validate_dispersion(dict(d), where, base, scenario))
     seen = set()
     for d in dispersions:
@@ -438,7 +452,7 @@ def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
                         seed=seed, runs=runs)
     # a first draw must give a valid scenario (types and lengths of the drawn values)
     try:
-        sc.from_dict(base, spec.run_overrides(0))
+        scenario_with(base, spec.run_values(0))
     except ScenarioError as e:
         raise _err(f"run 0 draws an invalid scenario: {e.message}", key=e.key) from None
     return spec
@@ -448,7 +462,7 @@ def _validate_dispersion(d: dict, where: str, base: dict, scenario) -> Dispersio
     key = d.get("key")
     if not isinstance(key, str):
         raise _err(f"expected a dotted scenario key, e.g. \"faults.mass_scale\", got "
-                   f"{'nothing' if key is None else sc._show(key)}", key=f"{where}.key")
+                   f"{'nothing' if key is None else show(key)}", key=f"{where}.key")
     import re
 
     m = re.fullmatch(r"([A-Za-z_]\w*)\.([A-Za-z_]\w*)(?:\[(\d+)\])?", key)
@@ -456,9 +470,9 @@ def _validate_dispersion(d: dict, where: str, base: dict, scenario) -> Dispersio
         raise _err(f"expected section.key or section.key[i], got {key!r}", key=f"{where}.key")
     section, name, idx = m.group(1), m.group(2), m.group(3)
     if section not in base:
-        raise _err(f"unknown scenario section {section!r}{sc._suggest(section, base)}", key=f"{where}.key")
+        raise _err(f"unknown scenario section {section!r}{suggest(section, base)}", key=f"{where}.key")
     if name not in base[section]:
-        raise _err(f"unknown key {section}.{name}{sc._suggest(name, base[section])} for a "
+        raise _err(f"unknown key {section}.{name}{suggest(name, base[section])} for a "
                    f"{scenario.model.kind!r} scenario", key=f"{where}.key")
     value = base[section][name]
     if idx is not None:
@@ -470,8 +484,8 @@ def _validate_dispersion(d: dict, where: str, base: dict, scenario) -> Dispersio
     dist = d.get("dist")
     if dist not in DISTRIBUTIONS:
         raise _err(f"expected one of {', '.join(map(repr, DISTRIBUTIONS))}, got "
-                   f"{'nothing' if dist is None else sc._show(dist)}"
-                   f"{sc._suggest(dist, DISTRIBUTIONS) if isinstance(dist, str) else ''}", key=f"{where}.dist")
+                   f"{'nothing' if dist is None else show(dist)}"
+                   f"{suggest(dist, DISTRIBUTIONS) if isinstance(dist, str) else ''}", key=f"{where}.dist")
     _unknown(d, {"key", "dist"} | _DIST_KEYS[dist], where)
     kw: dict[str, Any] = {}
     if dist == "uniform":
@@ -497,7 +511,7 @@ def _validate_dispersion(d: dict, where: str, base: dict, scenario) -> Dispersio
         vals = d.get("values")
         if not isinstance(vals, list) or not vals:
             raise _err(f"expected a non-empty list of candidate values, got "
-                       f"{'nothing' if vals is None else sc._show(vals)}", key=f"{where}.values")
+                       f"{'nothing' if vals is None else show(vals)}", key=f"{where}.values")
         kw["values"] = tuple(_freeze(v) for v in vals)
     return Dispersion(key=key, dist=dist, **kw)
 
@@ -511,42 +525,58 @@ def _freeze(v):
 # ----------------------------------------------------------------------------------------------
 
 
-def run_one(base: Mapping, overrides: Sequence[str], run_id: int, seed: int, source: str | None = None) -> dict:
+def scenario_with(base: Mapping, values: Mapping[str, Any], source: str | None = None) -> config.Scenario:
+    """``base`` (a resolved scenario dict) with typed ``values`` (``{dotted key: value}``) set,
+    validated; a mistake names the key and ``source``."""
+    data = json.loads(json.dumps(base))  # a deep copy of plain data
+    for key, value in values.items():
+        set_dotted(data, key, value, source=source)
+    return config.from_dict(data, source=source, overridden=set(values))
+
+
+def run_one(base: Mapping, overrides: Mapping[str, Any] | Sequence[str], run_id: int, seed: int,
+            source: str | None = None) -> dict:
     """Run one closed loop of a campaign and return its row (never raises for a failed run).
 
     Parameters
     ----------
     base : mapping
         Resolved scenario dict (:attr:`CampaignSpec.base`).
-    overrides : sequence of str
-        The run's ``--set`` list (:meth:`CampaignSpec.run_overrides`).
+    overrides : mapping or sequence of str
+        The run's typed values (:meth:`CampaignSpec.run_values`), or its ``--set`` list
+        (:meth:`CampaignSpec.run_overrides`).
     run_id, seed : int
         Stored in the row.
 
     Returns
     -------
     dict
-        ``run_id, seed, status ("done" | "error"), error, wall_s, overrides`` (JSON text) and the
-        :data:`METRIC_COLUMNS`.
+        ``run_id, seed, status ("done" | "error"), error, wall_s, overrides`` (JSON text of the
+        ``--set`` list that reproduces the run) and the :data:`METRIC_COLUMNS`.
     """
     tic = time.perf_counter()
+    typed = isinstance(overrides, Mapping)
+    strings = ([f"{k}={toml_literal(v)}" for k, v in overrides.items()] if typed else list(overrides))
     row: dict[str, Any] = {"run_id": int(run_id), "seed": int(seed), "status": "done", "error": "",
-                           "overrides": json.dumps(list(overrides))}
+                           "overrides": json.dumps(strings)}
     try:
-        s = sc.from_dict(base, list(overrides), source=source)
-        built = sc.build(s)
+        s = (scenario_with(base, overrides, source) if typed
+             else config.from_dict(base, strings, source=source))
+        built = build(s)
         result = built.simulate()
         m = result.metrics(built.task)
         for k in METRIC_COLUMNS:
-            row[k] = m.get(k)
-        if "max_gap_error_m" not in m:
-            row["max_gap_error_m"] = None
+            row[k] = getattr(m, k)
     except Exception as e:  # a crashing run is recorded, it does not stop the campaign
         row.update({k: None for k in METRIC_COLUMNS})
         row["status"] = "error"
         row["error"] = " ".join(f"{type(e).__name__}: {e}".split())[:2000]
     row["wall_s"] = time.perf_counter() - tic
     return row
+
+
+def _strings(values: Mapping[str, Any]) -> list[str]:
+    return [f"{k}={toml_literal(v)}" for k, v in values.items()]
 
 
 def _run_task(payload: tuple) -> dict:
@@ -557,22 +587,6 @@ def _run_task(payload: tuple) -> dict:
 # ----------------------------------------------------------------------------------------------
 # The campaign folder
 # ----------------------------------------------------------------------------------------------
-
-
-def _atomic_write(path: Path, data: bytes | str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~sc._umask())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def _run_file(runs_dir: Path, run_id: int) -> Path:
@@ -604,8 +618,8 @@ def _prepare_out(out: Path, spec: CampaignSpec) -> Path:
                                   "refusing to write there (choose a new or empty directory)")
         (out / "runs").mkdir(parents=True, exist_ok=True)
         if not manifest.is_file():
-            _atomic_write(manifest, json.dumps(want, indent=2) + "\n")
-            _atomic_write(out / "spec.toml", spec.text or "")
+            atomic_write(manifest, json.dumps(want, indent=2) + "\n")
+            atomic_write(out / "spec.toml", spec.text or "")
         probe = tempfile.mkstemp(prefix=".probe-", dir=out / "runs")
         os.close(probe[0])
         os.unlink(probe[1])
@@ -630,10 +644,7 @@ def _read_rows(runs_dir: Path) -> dict[int, dict]:
 
 
 def _commit(runs_dir: Path, row: dict) -> None:
-    from spacempc.sim.result import to_jsonable
-
-    _atomic_write(_run_file(runs_dir, row["run_id"]),
-                  json.dumps(to_jsonable(row), allow_nan=False, sort_keys=True) + "\n")
+    write_json(_run_file(runs_dir, row["run_id"]), row, indent=None, sort_keys=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -675,7 +686,7 @@ def _execute_processes(payloads, on_row, workers: int):
                                "workers=1)", key="--workers") from None
                 _, _, run_id, seed, _ = futures[fut]
                 row = {"run_id": run_id, "seed": seed, "status": "error",
-                       "error": f"worker process died: {e}", "overrides": json.dumps(list(futures[fut][1])),
+                       "error": f"worker process died: {e}", "overrides": json.dumps(_strings(futures[fut][1])),
                        "wall_s": None, **{k: None for k in METRIC_COLUMNS}}
             on_row(row)
     except BaseException:
@@ -712,7 +723,7 @@ def _execute_dask(payloads, on_row, scheduler):
             except Exception as e:  # the worker died or the task was lost
                 _, ovr, run_id, seed, _ = by_key[fut.key]
                 row = {"run_id": run_id, "seed": seed, "status": "error",
-                       "error": f"dask task failed: {type(e).__name__}: {e}", "overrides": json.dumps(list(ovr)),
+                       "error": f"dask task failed: {type(e).__name__}: {e}", "overrides": json.dumps(_strings(ovr)),
                        "wall_s": None, **{k: None for k in METRIC_COLUMNS}}
             on_row(row)
     except BaseException:
@@ -779,13 +790,12 @@ def run_campaign(spec: CampaignSpec | str | os.PathLike, out_dir: str | os.PathL
     done = _read_rows(runs_dir)
     skip = {i for i, r in done.items() if i < n and (r.get("status") == "done" or not retry_failed)}
     todo = [i for i in range(n) if i not in skip]
-    payloads = [(spec.base, spec.run_overrides(i), i, spec.run_seed(i), spec.scenario_ref) for i in todo]
-
-    from tqdm import tqdm
+    payloads = [(spec.base, spec.run_values(i), i, spec.run_seed(i), spec.scenario_ref) for i in todo]
+    log.info("campaign %s: %d runs to do, %d already done", spec.name, len(todo), n - len(todo))
 
     tic = time.perf_counter()
-    bar = tqdm(total=n, initial=n - len(todo), file=sys.stderr, disable=not progress, desc=spec.name,
-               unit="run", dynamic_ncols=True)
+    bar = progress_bar(desc=spec.name, total=n, unit="run", enabled=None if progress else False)
+    bar.update(n - len(todo))
 
     def commit(row):
         _commit(runs_dir, row)
@@ -830,12 +840,11 @@ def _frame(rows: list[dict]):
     return df.sort_values("run_id").reset_index(drop=True)
 
 
-def _flat_draws(overrides_json: str) -> dict:
-    """Numeric columns ``set:key`` / ``set:key[i]`` from a run's override list."""
+def _flat_draws(values: Mapping[str, Any]) -> dict:
+    """Numeric columns ``set:key`` / ``set:key[i]`` from a run's typed values."""
     out = {}
-    for item in json.loads(overrides_json or "[]"):
-        key, value = sc.parse_override(item)
-        if isinstance(value, list):
+    for key, value in values.items():
+        if isinstance(value, (list, tuple)):
             for i, v in enumerate(value):
                 if isinstance(v, (int, float)) and not isinstance(v, bool):
                     out[f"set:{key}[{i}]"] = float(v)
@@ -854,25 +863,14 @@ def finalize(spec: CampaignSpec, out_dir: str | os.PathLike, runs: int, *, figur
         ok, why = spec.criteria.check(r)
         r["success"] = ok
         r["reasons"] = "; ".join(why)
-        r.update(_flat_draws(r.get("overrides", "[]")))
+        r.update(_flat_draws(spec.run_values(int(r["run_id"]))))
     df = _frame(rows)
-    fd, tmp = tempfile.mkstemp(prefix=".runs.parquet.", suffix=".tmp", dir=out)
-    os.close(fd)
-    try:
-        df.to_parquet(tmp, index=False)
-        os.chmod(tmp, 0o666 & ~sc._umask())
-        os.replace(tmp, out / "runs.parquet")
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    atomic_write(out / "runs.parquet", lambda p: df.to_parquet(p, index=False))
     summary = summarize(df, spec, runs)
     if wall_s is not None:
         summary["wall_s"] = wall_s
         summary["executed_now"] = executed
-    from spacempc.sim.result import to_jsonable
-
-    _atomic_write(out / "summary.json", json.dumps(to_jsonable(summary), indent=2, allow_nan=False) + "\n")
+    write_json(out / "summary.json", summary)
     if figures and len(df):
         plot_campaign(df, out)
     return summary
@@ -906,7 +904,7 @@ def summarize(df, spec: CampaignSpec, runs: int | None = None, worst: int = 5) -
         worst_rows.append({
             "run_id": int(rid), "seed": r["seed"], "success": bool(r["success"]),
             "status": r["status"], "reasons": r["reasons"], "error": r["error"],
-            **{m: r[m] for m in ("final_error_m", "settling_time_s", "impulse_Ns", "firings", "n_failed")},
+            **{m: r[m] for m in (*mx.names("histogram"), "n_failed")},
             "overrides": ovr,
             "reproduce": _reproduce_cmd(spec, ovr),
         })
@@ -957,8 +955,6 @@ def plot_campaign(df, out_dir: str | os.PathLike, prefix: str = "") -> list[Path
     out = Path(out_dir)
     paths = []
     done = df[df["status"] == "done"]
-    units = {"final_error_m": "final error of the passive body (m)", "impulse_Ns": "total impulse (N s)",
-             "firings": "thruster firings (-)", "settling_time_s": "settling time (s)"}
     for m in _HIST_METRICS:
         if m not in done:
             continue
@@ -973,20 +969,10 @@ def plot_campaign(df, out_dir: str | os.PathLike, prefix: str = "") -> list[Path
         bins = np.histogram_bin_edges(allv, bins=min(30, max(5, int(np.sqrt(allv.size)) + 1)))
         ax.hist([ok, bad], bins=bins, stacked=True, label=[f"success ({ok.size})", f"failure ({bad.size})"],
                 color=["tab:blue", "tab:red"])
-        ax.set_xlabel(units[m])
+        ax.set_xlabel(mx.label(m))
         ax.set_ylabel("runs")
         ax.set_title(f"{df.attrs.get('name', '')} {m}".strip())
         ax.legend()
-        path = out / f"{prefix}hist_{m}.png"
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=out)
-        os.close(fd)
-        try:
-            fig.savefig(tmp, dpi=100)
-            os.chmod(tmp, 0o666 & ~sc._umask())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        path = atomic_write(out / f"{prefix}hist_{m}.png", lambda p: fig.savefig(p, dpi=100))
         paths.append(path)
     return paths

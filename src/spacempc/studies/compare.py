@@ -1,7 +1,7 @@
 """Comparison study (issue 5): the paper's ON-OFF deadband against anti-chatter / fuel remedies.
 
-Each *variant* is a named list of scenario overrides (``section.key=value``, see
-:mod:`spacempc.scenario`) applied on top of a base scenario; :func:`compare` runs the paper's
+Each *variant* is a named set of typed edits (``{"actuator.kind": "pwpf"}``, applied with
+:meth:`spacempc.config.Scenario.with_values`) on top of a base scenario; :func:`compare` runs the paper's
 setting and every variant on one or both paper scenarios and returns a
 :class:`ComparisonTable` of the figures of merit (final error, settling time, max gap error,
 impulse, propellant, firings, shortest pulse, time with both opposing thrusters on).
@@ -28,7 +28,13 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from spacempc import scenario as sc
+from spacempc import config
+from spacempc.config.errors import ScenarioError
+from spacempc.config.render import override_string
+from spacempc.factories import build
+from spacempc.io import atomic_dir, atomic_write, check_output_dir
+from spacempc.progress import progress
+from spacempc.sim import metrics as mx
 
 __all__ = ["VARIANTS", "PAPER_SCENARIOS", "COLUMNS", "ComparisonTable", "compare", "compare_to_dir",
            "best_variant"]
@@ -37,54 +43,47 @@ __all__ = ["VARIANTS", "PAPER_SCENARIOS", "COLUMNS", "ComparisonTable", "compare
 PAPER_SCENARIOS = ("direct", "cooperative")
 
 #: Speed-limited tracking (issue 5): a cruise speed suits one move length and time budget, so
-#: the cruise variants' overrides depend on the scenario (``"*"``: any other scenario).
+#: the cruise variants' edits depend on the scenario (``"*"``: any other scenario).
 _CRUISE = {
-    "direct": ("cost.v_cruise_m_per_s=1.5", "cost.cruise_tau_s=2.0", "cost.huber_m=0.5"),
-    "*": ("cost.v_cruise_m_per_s=0.5", "cost.cruise_tau_s=4.0", "cost.huber_m=0.5"),
+    "direct": {"cost.v_cruise_m_per_s": 1.5, "cost.cruise_tau_s": 2.0, "cost.huber_m": 0.5},
+    "*": {"cost.v_cruise_m_per_s": 0.5, "cost.cruise_tau_s": 4.0, "cost.huber_m": 0.5},
 }
-_SIGNED = ("cost.input_mode=signed",)
-_PWPF = ("actuator.kind=pwpf", "actuator.pwpf_tau_s=2.0")
+_SIGNED = {"cost.input_mode": "signed"}
+_PWPF = {"actuator.kind": "pwpf", "actuator.pwpf_tau_s": 2.0}
 
-#: Built-in variants: name -> (description, overrides). ``paper`` is the reference. Overrides
-#: are a tuple (every scenario) or a mapping ``scenario name -> tuple`` with ``"*"`` for the rest.
-VARIANTS: dict[str, tuple[str, tuple[str, ...] | Mapping[str, tuple[str, ...]]]] = {
-    "paper": ("paper: deadband f_t = 5 N (eq. 4-5), thruster pair, +g1 v dummy term", ()),
+#: Built-in variants: name -> (description, edits). ``paper`` is the reference. Edits are typed
+#: values at dotted keys (every scenario) or a mapping ``scenario name -> edits`` with ``"*"``
+#: for the rest.
+VARIANTS: dict[str, tuple[str, Mapping[str, Any]]] = {
+    "paper": ("paper: deadband f_t = 5 N (eq. 4-5), thruster pair, +g1 v dummy term", {}),
     "schmitt": ("Schmitt trigger on 5 N / off 2.5 N, min on/off 0.2 s",
-                ("actuator.kind=schmitt", "actuator.off_N=2.5", "actuator.min_on_s=0.2",
-                 "actuator.min_off_s=0.2")),
-    "pwpf": ("PWPF K_m 4.5, tau 2 s, on 0.45 / off 0.15", ("actuator.kind=pwpf",)),
+                {"actuator.kind": "schmitt", "actuator.off_N": 2.5, "actuator.min_on_s": 0.2,
+                 "actuator.min_off_s": 0.2}),
+    "pwpf": ("PWPF K_m 4.5, tau 2 s, on 0.45 / off 0.15", {"actuator.kind": "pwpf"}),
     "pwm": ("PWM, 10 slots per sample, min on-time 0.002 s",
-            ("actuator.kind=pwm", "actuator.pwm_slots=10", "actuator.min_on_s=0.002")),
-    "opposing": ("cost + w_opp (-u1 u2), w_opp = 1 1/N^2", ("cost.w_opposing=1.0",)),
+            {"actuator.kind": "pwm", "actuator.pwm_slots": 10, "actuator.min_on_s": 0.002}),
+    "opposing": ("cost + w_opp (-u1 u2), w_opp = 1 1/N^2", {"cost.w_opposing": 1.0}),
     "fuel": ("cost + w_fuel (sqrt(u^2 + eps^2) - eps), w_fuel = 100 1/N, eps = 2 N",
-             ("cost.w_fuel=100.0", "cost.fuel_eps_N=2.0")),
+             {"cost.w_fuel": 100.0, "cost.fuel_eps_N": 2.0}),
     "signed": ("one signed force per axis (box [-50, 50] N, barrier centred at 0) + deadband",
-               ("cost.input_mode=signed",)),
-    "signed_pwpf": ("signed force + PWPF (tau 2 s)",
-                    ("cost.input_mode=signed", "actuator.kind=pwpf", "actuator.pwpf_tau_s=2.0")),
+               dict(_SIGNED)),
+    "signed_pwpf": ("signed force + PWPF (tau 2 s)", {**_SIGNED, **_PWPF}),
     "signed_cruise": ("signed force + deadband, speed-limited velocity reference vel - vc tanh(e / (vc tau)) "
                       "and pseudo-Huber position error (direct: vc 1.5 m/s, tau 2 s; else vc 0.5 m/s, "
                       "tau 4 s; d 0.5 m)",
-                      {k: _SIGNED + v for k, v in _CRUISE.items()}),
+                      {k: {**_SIGNED, **v} for k, v in _CRUISE.items()}),
     "signed_cruise_pwpf": ("signed_cruise + PWPF (tau 2 s)",
-                           {k: _SIGNED + v + _PWPF for k, v in _CRUISE.items()}),
+                           {k: {**_SIGNED, **v, **_PWPF} for k, v in _CRUISE.items()}),
 }
 
 #: Columns of the table, in order: (key, header with unit).
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("scenario", "scenario"),
     ("variant", "variant"),
-    ("final_error_m", "final error (m)"),
-    ("settling_time_s", "settling time (s)"),
-    ("max_gap_error_m", "max gap error (m)"),
-    ("impulse_Ns", "impulse (N s)"),
-    ("propellant_kg", "propellant (kg)"),
-    ("firings", "firings (-)"),
-    ("shortest_pulse_s", "shortest pulse (s)"),
-    ("time_both_on_s", "both opposing on (s)"),
+    *((m, mx.label(m)) for m in mx.names("compare") if m != "completed"),
     ("firings_change_pct", "firings vs paper (%)"),
     ("impulse_change_pct", "impulse vs paper (%)"),
-    ("completed", "completed"),
+    ("completed", mx.label("completed")),
 )
 
 
@@ -181,35 +180,46 @@ def _resolve_variants(variants) -> list[tuple[str, str, tuple[str, ...]]]:
     for v in variants:
         if isinstance(v, str):
             if v not in VARIANTS:
-                raise sc.ScenarioError(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}",
+                raise ScenarioError(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}",
                                        key="variants")
             desc, ov = VARIANTS[v]
             out.append((v, desc, _as_overrides(ov)))
         elif isinstance(v, Sequence) and len(v) == 2 and isinstance(v[0], str):
             out.append((v[0], v[0], _as_overrides(v[1])))
         else:
-            raise sc.ScenarioError(f"expected a variant name or (name, overrides), got {v!r}",
+            raise ScenarioError(f"expected a variant name or (name, overrides), got {v!r}",
                                    key="variants")
     names = [v[0] for v in out]
     if "paper" not in names:
         desc, ov = VARIANTS["paper"]
-        out.insert(0, ("paper", desc, ov))
+        out.insert(0, ("paper", desc, _as_overrides(ov)))
     if len(set(names)) != len(names):
-        raise sc.ScenarioError(f"variant names repeat: {names}", key="variants")
+        raise ScenarioError(f"variant names repeat: {names}", key="variants")
     return out
 
 
 def _as_overrides(ov):
-    """A tuple of overrides, or a dict ``scenario name -> tuple`` (``"*"``: the rest)."""
+    """Typed edits ``{dotted key: value}``, or a mapping ``scenario name -> edits`` (``"*"``: the
+    rest); a sequence of ``"key=value"`` strings (the API's boundary) is parsed here, once."""
     if isinstance(ov, Mapping):
-        return {str(k): tuple(v) for k, v in ov.items()}
-    return tuple(ov)
+        if ov and all(isinstance(v, Mapping) for v in ov.values()):
+            return {str(k): dict(v) for k, v in ov.items()}
+        return dict(ov)
+    if isinstance(ov, str):
+        ov = [ov]
+    return dict(config.parse_override(item) for item in ov)
+
+
+def _edits_for(ov: Mapping, scenario_name: str) -> dict:
+    """The typed edits of a variant on ``scenario_name``."""
+    if ov and all(isinstance(v, Mapping) for v in ov.values()):
+        return dict(ov.get(scenario_name, ov.get("*", {})))
+    return dict(ov)
 
 
 def _overrides_for(ov, scenario_name: str) -> tuple[str, ...]:
-    if isinstance(ov, Mapping):
-        return tuple(ov.get(scenario_name, ov.get("*", ())))
-    return ov
+    """The ``--set`` list that reproduces a variant on ``scenario_name`` (for the reports)."""
+    return tuple(override_string(k, v) for k, v in _edits_for(_as_overrides(ov), scenario_name).items())
 
 
 def _resolve_scenarios(scenario) -> list[str]:
@@ -286,21 +296,22 @@ def compare(scenario: str | os.PathLike | Iterable = "cooperative", *, variants=
     if duration_s is not None:
         d = float(duration_s)
         if not (math.isfinite(d) and d > 0):
-            raise sc.ScenarioError(f"expected a duration > 0 s, got {duration_s!r}", key="duration_s")
-        base_over.append(f"simulation.duration_s={d!r}")
+            raise ScenarioError(f"expected a duration > 0 s, got {duration_s!r}", key="duration_s")
+        base_over.append(f"simulation.duration_s={d!r}")  # the --set boundary
     vs = _resolve_variants(variants)
     plan = []
     for name in _resolve_scenarios(scenario):
-        base = sc.load(name, base_over)
+        base = config.load(name, base_over)
         for vname, desc, ov in vs:
-            ov = _overrides_for(ov, base.name)
-            plan.append((base.name, vname, desc, ov, base.with_overrides(list(ov))))
+            edits = _edits_for(ov, base.name)
+            shown = tuple(override_string(k, v) for k, v in edits.items())
+            plan.append((base.name, vname, desc, shown, base.with_values(edits)))
     table = ComparisonTable()
-    for sname, vname, desc, ov, s in plan:
-        built = sc.build(s)
+    for sname, vname, desc, ov, s in progress(plan, desc="compare", unit="run"):
+        built = build(s)
         result = built.simulate()
         m = result.metrics(built.task)
-        row = {k: m.get(k) for k, _ in COLUMNS if k not in ("scenario", "variant")}
+        row = {k: getattr(m, k) for k in mx.names("compare")}
         row.update(scenario=sname, variant=vname, description=desc, overrides=list(ov))
         table.rows.append(row)
         if keep_results:
@@ -321,13 +332,13 @@ def compare_to_dir(scenario, out_dir, *, variants=None, overrides: Iterable[str]
     ``comparison.md``, ``comparison.csv``, ``summary.json`` (rows and best variants) and, with
     ``figures``, per scenario ``<name>_actuator_paper_vs_best.png`` and
     ``<name>_firings_impulse.png``."""
-    sc.check_output_dir(out_dir)  # fail before minutes of simulation
+    check_output_dir(out_dir)  # fail before minutes of simulation
     table = compare(scenario, variants=variants, overrides=overrides, duration_s=duration_s,
                     keep_results=figures)
-    with sc.atomic_output_dir(out_dir) as tmp:
-        (tmp / "comparison.md").write_text(table.to_markdown(), encoding="utf-8")
-        (tmp / "comparison.csv").write_text(table.to_csv(), encoding="utf-8")
-        (tmp / "summary.json").write_text(json.dumps(table.to_json(), indent=2) + "\n", encoding="utf-8")
+    with atomic_dir(out_dir) as tmp:
+        atomic_write(tmp / "comparison.md", table.to_markdown())
+        atomic_write(tmp / "comparison.csv", table.to_csv())
+        atomic_write(tmp / "summary.json", json.dumps(table.to_json(), indent=2) + "\n")
         if figures:
             from spacempc import plotting
 
@@ -336,8 +347,8 @@ def compare_to_dir(scenario, out_dir, *, variants=None, overrides: Iterable[str]
                 fig = plotting.plot_actuator_comparison(
                     table.results[(sname, "paper")], table.results[(sname, best)],
                     labels=("paper deadband", f"best remedy: {best}"))
-                fig.savefig(tmp / f"{sname}_actuator_paper_vs_best.png", dpi=150)
+                atomic_write(tmp / f"{sname}_actuator_paper_vs_best.png", lambda p, f=fig: f.savefig(p, dpi=150))
                 rows = [r for r in table.rows if r["scenario"] == sname]
                 fig = plotting.plot_firings_impulse(rows, title=f"{sname}: firings and impulse")
-                fig.savefig(tmp / f"{sname}_firings_impulse.png", dpi=150)
+                atomic_write(tmp / f"{sname}_firings_impulse.png", lambda p, f=fig: f.savefig(p, dpi=150))
     return table
