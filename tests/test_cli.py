@@ -234,7 +234,9 @@ def test_reproduce_api_failure_is_atomic(tmp_path, monkeypatch):
             raise RuntimeError("solver blew up")
         return real(s)
 
-    monkeypatch.setattr(sc, "build", flaky)
+    from spacempc import runs
+
+    monkeypatch.setattr(runs, "build", flaky)  # reproduce lives in spacempc.runs
     with pytest.raises(RuntimeError):
         sc.reproduce(tmp_path / "paper", ["simulation.duration_s=0.2"], figures=False)
     assert calls == ["direct", "cooperative"]

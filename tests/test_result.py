@@ -114,8 +114,11 @@ def test_gap_metric_chain():
     # per-pair nominal
     m2 = r.metrics(Task(passive_index=2, target_m=3.0, gaps=[(0, 2, 1.4)]))
     assert m2["max_gap_error_m"] == pytest.approx(0.3)
-    # inferred chain task (nx = 6)
+    # the objective of the result's model (its spec: tracked body x3, gap pairs), never guessed
+    # from the state size
     r.meta["x_target"] = [4.5, 0, 3.0, 0, 1.5, 0]
+    assert "max_gap_error_m" not in r.metrics()  # no model named: no gaps
+    r.meta["model"] = "chain"
     assert r.metrics()["max_gap_error_m"] == pytest.approx(0.3)
 
 

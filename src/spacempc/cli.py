@@ -12,6 +12,7 @@ Exit status: 0 success, 2 user mistake (bad scenario, bad ``--set``, missing fil
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import sys
@@ -20,6 +21,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from spacempc import scenario as sc
+from spacempc.progress import configure_logging
+from spacempc.sim import metrics as mx
 
 PROG = "spacempc"
 EXIT_OK = 0
@@ -92,15 +95,11 @@ def _fmt(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
-_SUMMARY_KEYS = ("completed", "final_error_m", "settling_time_s", "overshoot_m", "final_speed_mps",
-                 "max_gap_error_m", "impulse_Ns", "firings", "time_both_on_s", "max_residual",
-                 "final_residual", "update_time_median_s")
-
-
-def _print_metrics(name: str, metrics: dict, out=None) -> None:
-    """A few headline metrics, one per line (all of them are in metrics.json)."""
+def _print_metrics(name: str, metrics, out=None) -> None:
+    """The headline metrics (``Metrics`` fields shown by ``"summary"``), one per line (all of
+    them are in metrics.json)."""
     out = sys.stdout if out is None else out
-    keys = [k for k in _SUMMARY_KEYS if k in metrics] or [
+    keys = [k for k in mx.names("summary") if k in metrics] or [
         k for k, v in metrics.items() if isinstance(v, (int, float, str, type(None)))][:12]
     print(f"{name}:", file=out)
     for k in keys:
@@ -192,8 +191,8 @@ def _cmd_list(args) -> int:
         s = sc.load(name)
         print(f"  {name:<14} {s.scenario.description}")
     print("models:")
-    for kind in sc.MODEL_KINDS.values():
-        print(f"  {kind.name:<14} {kind.description} (nx={kind.nx}, nu={kind.nu})")
+    for spec in sc.MODEL_KINDS.values():
+        print(f"  {spec.name:<14} {spec.description} (nx={spec.nx}, nu={spec.nu})")
     return EXIT_OK
 
 
@@ -249,7 +248,7 @@ def _cmd_campaign(args) -> int:
           f" ({100 * rate:.1f} %)" if rate is not None else f"{s['name']}: no runs")
     if s["n_errors"]:
         print(f"  {s['n_errors']} runs raised an error (see summary.json)")
-    for m in ("final_error_m", "settling_time_s", "impulse_Ns", "firings"):
+    for m in mx.names("histogram"):
         q = s["percentiles"].get(m)
         if q:
             print(f"  {m:<16} p50 {_fmt(q['p50'])}  p95 {_fmt(q['p95'])}  max {_fmt(q['max'])}")
@@ -302,6 +301,7 @@ def _error(message: str) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit status (never raises for a user mistake)."""
     debug = bool(os.environ.get("SPACEMPC_DEBUG"))
+    configure_logging(logging.DEBUG if debug else logging.INFO)
     try:
         args = build_parser().parse_args(argv)
         if getattr(args, "_handler", None) is None:

@@ -38,14 +38,14 @@ __all__ = ["FIGURES", "make_figures", "save_figures", "plot_positions", "plot_ve
 
 FIGURES = ("positions", "velocities", "u_mpc", "actuator", "residual")
 
-_BODY_LABELS = {
-    2: ["passive body", "passive body"],
-    6: ["servicer 1", "servicer 1", "passive body", "passive body", "servicer 3", "servicer 3"],
-}
-_INPUT_LABELS = {  # by nx: the paper's rigid (servicers 1, 2) and chain (servicers 1, 3) systems
-    2: ["thruster of servicer 1", "thruster of servicer 2"],
-    6: ["thruster of servicer 1", "thruster of servicer 3"],
-}
+
+
+def _spec(result):
+    """The model spec named by ``result.meta["model"]`` when its sizes match, else None."""
+    from spacempc.models.spec import spec_of
+
+    spec = spec_of(result.meta.get("model"))
+    return spec if spec is not None and spec.nx == result.nx else None
 
 
 def _new_figure(nrows: int = 1, figsize=(7.0, 4.0)):
@@ -67,13 +67,14 @@ def _split_states(result) -> tuple[list[int], list[int]]:
 
 
 def _state_label(result, i: int) -> str:
-    bodies = _BODY_LABELS.get(result.nx)
+    spec = _spec(result)
     name = result.state_names[i]
-    return f"{name} ({bodies[i]})" if bodies else name
+    return f"{name} ({spec.state_labels()[i]})" if spec is not None else name
 
 
 def _input_label(result, i: int) -> str:
-    labels = _INPUT_LABELS.get(result.nx) if result.nu == 2 else None
+    spec = _spec(result)
+    labels = spec.input_labels if spec is not None and spec.nu == result.nu else None
     name = result.input_names[i]
     return f"{name} ({labels[i]})" if labels else name
 
@@ -198,7 +199,10 @@ def _which(which) -> list[str]:
 
 
 def make_figures(result, which: Sequence[str] | None = None) -> dict[str, Figure]:
-    """Build the figures; returns ``{name: Figure}`` in the order of :data:`FIGURES`."""
+    """Build the figures (default: those the result's model spec wants, else :data:`FIGURES`);
+    returns ``{name: Figure}`` in the order of :data:`FIGURES`."""
+    if which is None and _spec(result) is not None:
+        which = _spec(result).figures
     return {name: _MAKERS[name](result) for name in _which(which)}
 
 
@@ -223,13 +227,13 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
     list of pathlib.Path
         The files written, in the order of :data:`FIGURES`.
     """
+    from spacempc.io import atomic_write
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, fig in make_figures(result, which).items():
-        p = out / f"{prefix}{name}.png"
-        fig.savefig(p, dpi=dpi)
-        paths.append(p)
+        paths.append(atomic_write(out / f"{prefix}{name}.png", lambda p, f=fig: f.savefig(p, dpi=dpi)))
     return paths
 
 
@@ -286,8 +290,10 @@ def plot_firings_impulse(rows, title: str = "firings and impulse") -> Figure:
     fig, axes = _new_figure(2, figsize=(8.0, 5.5))
     names = [r["variant"] for r in rows]
     x = np.arange(len(names))
-    for ax, key, label, color in ((axes[0], "firings", "firings (-)", "C0"),
-                                  (axes[1], "impulse_Ns", "impulse (N s)", "C1")):
+    from spacempc.sim.metrics import label as metric_label
+
+    for ax, key, label, color in ((axes[0], "firings", metric_label("firings"), "C0"),
+                                  (axes[1], "impulse_Ns", metric_label("impulse_Ns"), "C1")):
         vals = [float(r.get(key) or 0.0) for r in rows]
         bars = ax.bar(x, vals, color=color, alpha=0.8)
         ax.bar_label(bars, fmt="%.0f", fontsize="x-small")

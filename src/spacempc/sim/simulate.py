@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from spacempc.protocols import Actuator, Controller, HasEvents, Measuring, Plant, Resettable, require
 from spacempc.sim.result import Result
 
 __all__ = ["simulate"]
@@ -55,12 +56,12 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
 
     Parameters
     ----------
-    controller
-        Offers ``init(t, x)``, ``update(t, x) -> (nu,)``, ``stats``, ``nx``, ``nu``, ``dt`` (s),
+    controller : spacempc.protocols.Controller
+        ``init(t, x)``, ``update(t, x) -> (nu,)``, ``stats``, ``nx``, ``nu``, ``dt`` (s),
         e.g. :class:`spacempc.solver.CGMRES`.
-    plant
-        Offers ``step(t, x, profile, dt) -> x_next`` (e.g. :class:`spacempc.sim.plant.RK4Plant`).
-    actuator : spacempc.sim.actuators.Actuator
+    plant : spacempc.protocols.Plant
+        ``step(t, x, profile, dt) -> x_next`` (e.g. :class:`spacempc.sim.plant.RK4Plant`).
+    actuator : spacempc.protocols.Actuator
         Maps ``u_mpc`` to the applied force profile.
     x0 : array_like, shape (nx,)
         Initial state.
@@ -97,7 +98,10 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     ...                   duration_s=30.0, x_target=[25.0, 0.0])          # doctest: +SKIP
     >>> result.metrics()["final_error_m"]                                 # doctest: +SKIP
     """
-    dt = float(getattr(controller, "dt", float("nan")))
+    require(controller, Controller, "controller")
+    require(plant, Plant, "plant")
+    require(actuator, Actuator, "actuator")
+    dt = float(controller.dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"controller: expected an attribute dt > 0 (sampling period, s), got {dt!r}")
     try:
@@ -113,17 +117,17 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     if n < 1:
         raise ValueError(f"duration_s: expected at least one sample of dt = {dt} s, got {duration_s} s")
     x = np.array(x0, dtype=float, copy=True)
-    nx = int(getattr(controller, "nx", x.size))
+    nx = int(controller.nx)
     if x.shape != (nx,):
         raise ValueError(f"x0: expected a state of shape ({nx},), got {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError(f"x0: expected finite values, got {x!r}")
-    if getattr(plant, "nx", nx) != nx:
+    if plant.nx != nx:
         raise ValueError(f"plant: expected nx = {nx} like the controller, got {plant.nx}")
-    nu = int(getattr(controller, "nu", getattr(plant, "nu", 0)))
+    nu = int(controller.nu)
     if nu < 1:
         raise ValueError(f"controller: expected an attribute nu >= 1, got {nu!r}")
-    if getattr(plant, "nu", nu) != nu:
+    if plant.nu != nu:
         raise ValueError(f"plant: expected nu = {nu} like the controller, got {plant.nu}")
     if x_target is not None:
         x_target = np.asarray(x_target, dtype=float)
@@ -139,13 +143,13 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     upd = np.full(n, np.nan)
     sts = np.full(n, "unknown", dtype=object)
     profiles: list[np.ndarray] = []
-    measure = getattr(plant, "measure", None)
+    measure = plant.measure if isinstance(plant, Measuring) else None
     status, completed = "ok", True
     status_counts: dict[str, int] = {}
 
-    if hasattr(actuator, "reset"):
+    if isinstance(actuator, Resettable):
         actuator.reset()
-    if callable(getattr(plant, "reset", None)):
+    if isinstance(plant, Resettable):
         plant.reset()  # fault memories: delay lines, noise generators
     controller.init(t0, x.copy())
     k_done = 0
@@ -195,7 +199,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
                  "status": status})
     if status_counts:
         info["solver_status_counts"] = status_counts
-    events = getattr(controller, "events", None)  # e.g. spacempc.solver.supervisor.Supervisor
+    events = controller.events if isinstance(controller, HasEvents) else None  # the Supervisor
     if isinstance(events, list) and events:
         info["solver_events"] = [list(e) for e in events[:50]]
         info["solver_events_total"] = len(events)

@@ -41,12 +41,13 @@ Numerics only: this module never imports matplotlib and never touches files.
 
 from __future__ import annotations
 
-import inspect
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from spacempc.protocols import Controller, Predicting, require
 
 __all__ = ["Supervisor", "SupervisorStats", "POLICIES", "STATUSES"]
 
@@ -174,14 +175,7 @@ class Supervisor:
                  hold_max_samples: int = 100, check_costates: bool = True, reinit: bool = True,
                  reinit_solve: bool | None = None, check_curvature: bool = True,
                  curvature_patience: int = 20, curvature_fraction: float = 0.5):
-        for attr in ("init", "update"):
-            if not callable(getattr(controller, attr, None)):
-                raise TypeError(f"Supervisor.controller: expected a controller with init() and update(), "
-                                f"got {type(controller).__name__} without {attr}()")
-        for attr in ("nx", "nu", "dt"):
-            if not hasattr(controller, attr):
-                raise TypeError(f"Supervisor.controller: expected attributes nx, nu, dt, "
-                                f"got {type(controller).__name__} without {attr}")
+        require(controller, Controller, "Supervisor.controller")
         if not isinstance(policy, str) or policy not in POLICIES:
             raise ValueError(f"Supervisor.policy: expected one of {POLICIES}, got {policy!r}")
         self.residual_limit = _positive(residual_limit, "residual_limit")
@@ -214,7 +208,7 @@ class Supervisor:
         self._neg_curvature_run = 0
         self.reinit = bool(reinit)
         self.reinit_solve = reinit_solve
-        self._init_takes_solve = self._accepts(controller.init, "solve")
+        self._init_takes_solve = isinstance(controller, Predicting)  # NMPC: init(t, x, solve=...)
         self.stats = SupervisorStats()
         self.events: list[tuple[float, str, str]] = []
         self._last_good = np.zeros(self.nu)
@@ -238,13 +232,6 @@ class Supervisor:
         if name.startswith("_") or name == "controller":
             raise AttributeError(name)
         return getattr(self.controller, name)
-
-    @staticmethod
-    def _accepts(fn, kw: str) -> bool:
-        try:
-            return kw in inspect.signature(fn).parameters
-        except (TypeError, ValueError):
-            return False
 
     def init(self, t: float, x, **kwargs) -> None:
         """Initialise the wrapped controller and clear the counters, the log and the held input.
@@ -358,7 +345,7 @@ class Supervisor:
                               f"dummy input for {self.curvature_patience} updates (min d2H/dv2 = {cmin:.3g})")
         if str(self._stat(inner, "status", "ok")) == "failed":
             return None, "the controller reported status 'failed'"
-        if self.check_costates and not fast and callable(getattr(ctrl, "predicted_costates", None)):
+        if self.check_costates and not fast and isinstance(ctrl, Predicting):
             try:
                 lmd = np.asarray(ctrl.predicted_costates(t, x), dtype=float)
             except Exception as e:

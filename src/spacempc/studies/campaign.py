@@ -791,7 +791,7 @@ def run_campaign(spec: CampaignSpec | str | os.PathLike, out_dir: str | os.PathL
     skip = {i for i, r in done.items() if i < n and (r.get("status") == "done" or not retry_failed)}
     todo = [i for i in range(n) if i not in skip]
     payloads = [(spec.base, spec.run_values(i), i, spec.run_seed(i), spec.scenario_ref) for i in todo]
-    log.info("campaign %s: %d runs to do, %d already done", spec.name, len(todo), n - len(todo))
+    log.debug("campaign %s: %d runs to do, %d already done", spec.name, len(todo), n - len(todo))
 
     tic = time.perf_counter()
     bar = progress_bar(desc=spec.name, total=n, unit="run", enabled=None if progress else False)
