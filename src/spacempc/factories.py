@@ -107,8 +107,10 @@ def build_horizon(scenario: Scenario):
 
 def _controller_class(kind: str):
     if kind == "ipopt":
-        from spacempc.solver.ipopt import IpoptNMPC
-
+        try:
+            from spacempc.solver.ipopt import IpoptNMPC
+        except ImportError as e:
+            raise ScenarioError(str(e), key="solver.kind") from e
         return IpoptNMPC
     from spacempc.solver import CGMRES
 

@@ -16,7 +16,7 @@ Files get the permissions ``open()`` would give them (``0o666 & ~umask``), folde
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
     >>> with atomic_dir(d / "result") as tmp:
-    ...     atomic_write(tmp / "metrics.json", "{}")
+    ...     _ = atomic_write(tmp / "metrics.json", "{}")
     >>> (d / "result" / "metrics.json").read_text()
     '{}'
 """

@@ -61,7 +61,11 @@ from __future__ import annotations
 
 import time
 
-import casadi as ca
+try:
+    import casadi as ca
+except ImportError as _e:  # an optional dependency: only the exact baseline needs it
+    raise ImportError("the IPOPT baseline (solver.kind = 'ipopt', spacempc bench) needs CasADi: "
+                      "pip install 'spacempc[ipopt]'") from _e
 import numpy as np
 import sympy as sp
 

@@ -465,6 +465,12 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
         raise ValueError("run_benchmark: scenarios, N, kmax, shooting and derivatives must not be empty")
     if out_dir is not None:
         check_writable_dir(out_dir)
+    if ipopt:
+        try:
+            import casadi  # noqa: F401
+        except ImportError:
+            raise config.ScenarioError("the IPOPT baseline needs CasADi: pip install 'spacempc[ipopt]' "
+                                       "(or run without it: --no-ipopt / ipopt=False)", key="ipopt") from None
     # validate every cell's scenario before running any (one clear error, nothing half done)
     bases = {name: config.load(name) for name in scenarios}
     cells = grid(scenarios, Ns, ks, shootings, derivs)

@@ -698,8 +698,9 @@ def _execute_processes(payloads, on_row, workers: int):
 def _execute_dask(payloads, on_row, scheduler):
     try:
         from distributed import Client, as_completed
-    except ImportError:  # pragma: no cover - dask[distributed] is a dependency
-        raise _err("needs dask[distributed] (pip install 'dask[distributed]')", key="--scheduler") from None
+    except ImportError:  # pragma: no cover - an optional dependency
+        raise _err("running on a Dask scheduler needs dask[distributed]: pip install 'spacempc[dask]'",
+                   key="--scheduler") from None
     own = not isinstance(scheduler, Client)
     if own:
         try:
