@@ -592,7 +592,7 @@ class PWPF(_Pair):
         Thrust when on (N), > 0.
     gain : float, default 4.5
         Filter gain ``K_m`` (-), > 0.
-    tau_s : float, default 0.5
+    tau_s : float, default 2.0 (the scenario's actuator.pwpf_tau_s)
         Filter time constant (s), > 0.
     on, off : float, default 0.45, 0.15
         Trigger levels on the filter output (normalised, -), ``0 <= off < on``.
@@ -610,7 +610,7 @@ class PWPF(_Pair):
     0.43
     """
 
-    def __init__(self, u_max=50.0, gain: float = 4.5, tau_s: float = 0.5, on: float = 0.45,
+    def __init__(self, u_max=50.0, gain: float = 4.5, tau_s: float = 2.0, on: float = 0.45,
                  off: float = 0.15, directions: Sequence[int] = (+1, -1), substeps: int = 1, *,
                  min_on_s: float = 0.0, min_off_s: float = 0.0, isp_s: float | None = None):
         super().__init__(u_max, directions, substeps, min_on_s, min_off_s, isp_s)
