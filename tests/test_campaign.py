@@ -161,9 +161,7 @@ def test_interrupted_campaign_resumes_each_run_once(tiny, tmp_path, monkeypatch)
 
 
 def test_crashing_run_is_recorded_and_the_campaign_goes_on(tiny, tmp_path, monkeypatch):
-    from spacempc import scenario as sc
-
-    real = sc.build
+    real = cp.build  # the campaign's runner builds each run (spacempc.factories.build)
     bad_seed = tiny.run_seed(2)
 
     def flaky(s):
@@ -171,7 +169,7 @@ def test_crashing_run_is_recorded_and_the_campaign_goes_on(tiny, tmp_path, monke
             raise ZeroDivisionError("boom")
         return real(s)
 
-    monkeypatch.setattr(sc, "build", flaky)
+    monkeypatch.setattr(cp, "build", flaky)
     s = cp.run_campaign(tiny, tmp_path / "c", workers=1, progress=False, figures=False)
     df = pd.read_parquet(tmp_path / "c" / "runs.parquet")
     assert len(df) == 6
@@ -180,7 +178,7 @@ def test_crashing_run_is_recorded_and_the_campaign_goes_on(tiny, tmp_path, monke
     assert s["n_errors"] == 1 and s["n_success"] == 5
     assert s["worst"][0]["run_id"] == 2 and s["errors"][0]["run_id"] == 2
     # --retry-failed runs it again (now fixed)
-    monkeypatch.setattr(sc, "build", real)
+    monkeypatch.setattr(cp, "build", real)
     s2 = cp.run_campaign(tiny, tmp_path / "c", workers=1, progress=False, figures=False, retry_failed=True)
     assert s2["executed_now"] == 1 and s2["n_errors"] == 0
 
@@ -243,7 +241,17 @@ def test_cli_campaign_progress_bar_goes_to_stderr(tmp_path, capsys):
     rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"), "--workers", "1",
                    "--no-figures"])
     out, err = capsys.readouterr()
-    assert rc == 0 and "tiny:" in err and "1/1" in err and "|" not in out
+    # stderr is not a terminal here: the bar stays silent (issue 10), and never goes to stdout
+    assert rc == 0 and "1/1" not in err and "|" not in out
+
+
+def test_progress_bar_on_a_terminal_goes_to_stderr(capsys):
+    from spacempc.progress import progress
+
+    for _ in progress(range(3), desc="tiny", unit="run", enabled=True):
+        pass
+    out, err = capsys.readouterr()
+    assert "tiny:" in err and "3/3" in err and out == ""
 
 
 def test_cli_bad_scheduler_is_one_line(tmp_path, capsys):

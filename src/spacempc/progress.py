@@ -31,7 +31,7 @@ def progress(iterable: Iterable | None = None, *, desc: str, total: int | None =
 
     disable = not (_is_tty() if enabled is None else enabled)
     return tqdm(iterable, desc=desc, total=total, unit=unit, disable=disable, file=sys.stderr,
-                dynamic_ncols=True, leave=False)
+                dynamic_ncols=True)
 
 
 def configure_logging(level: int = logging.INFO) -> None:
