@@ -140,11 +140,11 @@ def test_summarise_flags_blow_up_and_non_finite():
     b = sc.build(s)
     r = b.simulate()
     r.residual[3] = 1e9
-    row = bench._summarise(r, b, 0.0)
-    assert any("residual blow-up" in x for x in row["_reasons"])
+    run = bench._summarise(r, b, 0.0)
+    assert any("residual blow-up" in x for x in run.reasons)
     r.residual[3] = np.nan
-    row = bench._summarise(r, b, 0.0)
-    assert any(x.startswith("non-finite") for x in row["_reasons"])
+    run = bench._summarise(r, b, 0.0)
+    assert any(x.startswith("non-finite") for x in run.reasons)
 
 
 def test_bad_scenario_fails_before_running():

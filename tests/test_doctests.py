@@ -15,12 +15,20 @@ import spacempc
 _SKIP = ("spacempc.solver.core", "spacempc.__main__")
 
 
+def _has_examples(name: str) -> bool:
+    try:
+        mod = importlib.import_module(name)
+    except ImportError:  # an optional dependency is missing: let the test say so
+        return True
+    return any(t.examples for t in doctest.DocTestFinder(exclude_empty=True).find(mod, name))
+
+
 def _modules() -> list[str]:
     names = ["spacempc"]
     for info in pkgutil.walk_packages(spacempc.__path__, prefix="spacempc."):
         if not info.name.startswith(_SKIP):
             names.append(info.name)
-    return sorted(names)
+    return sorted(n for n in names if _has_examples(n))
 
 
 @pytest.mark.parametrize("name", _modules())

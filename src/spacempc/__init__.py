@@ -4,6 +4,8 @@ Declare an optimal control problem once, symbolically (:class:`OCP`); spacempc d
 compiles its derivatives (:func:`compile_ocp`), controls a simulated plant with Ohtsuka's
 continuation/GMRES method (:class:`CGMRES`), and records every sample in a :class:`Result`.
 
+Scenarios are declared once in :mod:`spacempc.config` (pydantic), built by
+:mod:`spacempc.factories` and run by :mod:`spacempc.runs`; :mod:`spacempc.scenario` gathers them.
 Everything the command line does is a library call:
 
 * ``spacempc run``       -> :func:`spacempc.scenario.load` + :func:`spacempc.scenario.run_to_dir`
@@ -20,6 +22,7 @@ from .ocp import OCP
 from .settings import SolverSettings
 from .sim.actuators import PWM, PWPF, Ideal, OnOffDeadband, Schmitt
 from .sim.plant import RK4Plant
+from .sim.metrics import Metrics, Objective
 from .sim.result import Result, Task
 from .sim.simulate import simulate
 from .solver import CGMRES, UpdateStats, gmres
@@ -45,6 +48,8 @@ __all__ = [
     "RK4Plant",
     "simulate",
     "Result",
+    "Metrics",
+    "Objective",
     "Task",
 ]
 

@@ -83,7 +83,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -250,7 +250,18 @@ def _strings(values: dict[str, Any]) -> list[str]:
 # ----------------------------------------------------------------------------------------------
 
 
-def _summarise(result, built, wall_s: float) -> dict[str, Any]:
+@dataclass
+class CellRun:
+    """What one cell measured: its table columns (``row``), why it counts as diverged
+    (``reasons``), its settling band (m) and the IPOPT run it is compared with."""
+
+    row: dict[str, Any]
+    reasons: list[str] = field(default_factory=list)
+    band_m: float | None = None
+    ipopt: "CellRun | None" = None
+
+
+def _summarise(result, built, wall_s: float) -> CellRun:
     s = built.scenario
     upd = np.asarray(result.update_time_s, dtype=float)
     upd = upd[np.isfinite(upd)]
@@ -287,9 +298,7 @@ def _summarise(result, built, wall_s: float) -> dict[str, Any]:
                 and row["F_max_final"] > BLOWUP_FINAL:
             reasons.append(f"residual blow-up (||F|| {row['F_max_final']:.3g} > {BLOWUP_FINAL:g} "
                            f"in the last {100 * FINAL_WINDOW:g} % of the run)")
-    row["_band_m"] = built.task.band * abs(built.task.target_m - built.task.start_m)
-    row["_reasons"] = reasons
-    return row
+    return CellRun(row, reasons, band_m=built.task.band * abs(built.task.target_m - built.task.start_m))
 
 
 def _run_cell(built, controller) -> tuple[Any, float]:
@@ -301,9 +310,9 @@ def _run_cell(built, controller) -> tuple[Any, float]:
     return result, time.perf_counter() - tic
 
 
-def _failed_row(exc: BaseException) -> dict[str, Any]:
+def _failed_row(exc: BaseException) -> CellRun:
     msg = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
-    return {"_reasons": [f"exception: {msg}"]}
+    return CellRun({}, [f"exception: {msg}"])
 
 
 def _ipopt_controller(built):
@@ -478,7 +487,7 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
     say = log.info if progress else (lambda *a: None)
     machine = machine_info()
     t_start = time.perf_counter()
-    rows: list[dict[str, Any]] = []
+    rows: list[CellRun] = []
     bar = progress_bar(desc="bench", total=len(cells) + (len(scenarios) * len(Ns) if ipopt else 0),
                        unit="cell", enabled=None if progress else False)
     for (name, n_), group in itertools.groupby(cells, key=lambda c: (c.scenario, c.N)):
@@ -490,40 +499,44 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
                     build(bases[name].with_values(warm)).simulate()
                 except Exception as e:  # noqa: BLE001 - reported by the cells themselves
                     say("warm-up %s %s/%s failed: %s", name, sh, de, e)
-        ipopt_row: dict[str, Any] | None = None
+        ipopt_run: CellRun | None = None
         if ipopt:
             s = loaded[group[0]]
-            row = dict(scenario=s.name, solver="ipopt", N=n_, kmax=None, shooting="-", derivatives="-")
+            head = dict(scenario=s.name, solver="ipopt", N=n_, kmax=None, shooting="-", derivatives="-")
             try:
                 built = build(s)
                 res, wall = _run_cell(built, _ipopt_controller(built))
-                row.update(_summarise(res, built, wall))
+                run = _summarise(res, built, wall)
             except Exception as e:  # noqa: BLE001 - a failing cell must not stop the benchmark
-                row.update(_failed_row(e))
-            rows.append(row)
-            ipopt_row = row
+                run = _failed_row(e)
+            run.row = {**head, **run.row}
+            rows.append(run)
+            ipopt_run = run
+            row = run.row
             bar.update(1)
             say("%s N=%d ipopt: median %.0f us, J_cl %.6g, wall %.1f s", name, n_,
                 row.get("update_median_us", float("nan")), row.get("J_cl", float("nan")),
                 row.get("wall_s", float("nan")))
         for cell in group:
             s = loaded[cell]
-            row = dict(scenario=s.name, solver="cgmres", N=cell.N, kmax=cell.kmax,
-                       shooting=cell.shooting, derivatives=cell.derivatives)
+            head = dict(scenario=s.name, solver="cgmres", N=cell.N, kmax=cell.kmax,
+                        shooting=cell.shooting, derivatives=cell.derivatives)
             try:
                 built = build(s)
                 res, wall = _run_cell(built, built.controller)
-                row.update(_summarise(res, built, wall))
+                run = _summarise(res, built, wall)
             except Exception as e:  # noqa: BLE001
-                row.update(_failed_row(e))
-            row["_ipopt"] = ipopt_row
-            rows.append(row)
+                run = _failed_row(e)
+            run.row = {**head, **run.row}
+            run.ipopt = ipopt_run
+            rows.append(run)
+            row = run.row
             bar.update(1)
             say("%s N=%d kmax=%d %s/%s: median %.1f us, ||F|| max %.3g, final error %.4f m%s", name,
                 cell.N, cell.kmax, cell.shooting, cell.derivatives,
                 row.get("update_median_us", float("nan")), row.get("F_max", float("nan")),
                 row.get("final_error_m", float("nan")),
-                f" DIVERGED: {'; '.join(row['_reasons'])}" if row["_reasons"] else "")
+                f" DIVERGED: {'; '.join(run.reasons)}" if run.reasons else "")
     bar.close()
     grid_s = time.perf_counter() - t_start
     full_duration = {name: base.simulation.duration_s for name, base in bases.items()}
@@ -548,15 +561,15 @@ def run_benchmark(scenarios: Sequence[str] = ("direct", "cooperative"),
     return result
 
 
-def _finish_table(rows: list[dict[str, Any]], full_duration: dict[str, float]) -> pd.DataFrame:
+def _finish_table(rows: list[CellRun], full_duration: dict[str, float]) -> pd.DataFrame:
     import pandas as pd
 
     out = []
-    for r in rows:
-        r = dict(r)
-        reasons = list(r.pop("_reasons", []))
-        band = r.pop("_band_m", None)
-        ref = r.pop("_ipopt", None)
+    for run in rows:
+        r = dict(run.row)
+        reasons, band = list(run.reasons), run.band_m
+        ref = run.ipopt.row if run.ipopt is not None else None
+        ref_reasons = run.ipopt.reasons if run.ipopt is not None else []
         if r["solver"] == "ipopt":
             ok = "J_cl" in r and not reasons
             r["J_ratio"] = 1.0 if ok else float("nan")
@@ -565,7 +578,7 @@ def _finish_table(rows: list[dict[str, Any]], full_duration: dict[str, float]) -
             r["final_error_diff_m"] = 0.0 if ok else float("nan")
             r["speedup_vs_ipopt"] = 1.0 if ok else float("nan")
         else:
-            ref_ok = ref is not None and "J_cl" in ref and not ref.get("_reasons")
+            ref_ok = ref is not None and "J_cl" in ref and not ref_reasons
             if ref_ok and "J_cl" in r:
                 r["J_ratio"] = r["J_cl"] / ref["J_cl"] if ref["J_cl"] else float("nan")
                 r["J_diff_pct"] = 100.0 * (r["J_ratio"] - 1.0)
