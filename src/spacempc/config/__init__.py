@@ -22,7 +22,7 @@ import importlib
 
 __all__ = ["ScenarioError", "Scenario", "load", "loads", "from_dict", "apply_overrides",
            "parse_override", "list_builtin", "builtin_path", "all_keys", "section_keys",
-           "SECTIONS", "reference_markdown", "scenario_toml"]
+           "SECTIONS", "reference_markdown", "scenario_toml", "json_schema"]
 
 # Loaded lazily: the model modules import config.fields while spacempc.models is being imported,
 # and the Scenario needs every registered model.
@@ -33,6 +33,13 @@ _WHERE = {
     "list_builtin": "loading", "builtin_path": "loading", "reference_markdown": "render",
     "scenario_toml": "render",
 }
+
+
+def json_schema() -> dict:
+    """The JSON Schema of a scenario (pydantic's, from the same declaration)."""
+    from .scenario import Scenario
+
+    return Scenario.model_json_schema()
 
 
 def __getattr__(name):

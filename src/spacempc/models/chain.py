@@ -183,6 +183,7 @@ SPEC = register(ModelSpec(
     position_index=(0, 2, 4),
     input_labels=("thruster of servicer 1", "thruster of servicer 3"),
     tracked_body=1,
+    n_links=2,
     gap_pairs=((0, 2), (2, 4)),  # x1 - x3 and x3 - x5: neighbouring bodies' positions
     shared_kwargs={"w_gap": "cost.w_gap", "gap_m": "task.gap_m"},
     fault_params={"mass_scale": ("m1", "m2", "m3"), "stiffness_scale": ("k1", "k2"),

@@ -77,6 +77,8 @@ class ModelSpec:
         Label of each input in the figures (which thruster it is).
     tracked_body : int
         Default ``model.passive_index``: the body the metrics track.
+    n_links : int
+        Links between bodies (length of the link vectors, e.g. stiffnesses).
     gap_pairs : tuple of (int, int)
         State index pairs whose gap the metrics watch (``max_gap_error_m``).
     shared_kwargs : mapping of str to str
@@ -100,6 +102,7 @@ class ModelSpec:
     position_index: tuple[int, ...]
     input_labels: tuple[str, ...]
     tracked_body: int = 0
+    n_links: int = 0
     gap_pairs: tuple[tuple[int, int], ...] = ()
     shared_kwargs: Mapping[str, str] = field(default_factory=dict)
     fault_params: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
@@ -114,6 +117,14 @@ class ModelSpec:
                 raise ValueError(f"ModelSpec {self.name!r}: {what}: expected {size} entries, got {len(seq)}")
         if not 0 <= self.tracked_body < len(self.body_names):
             raise ValueError(f"ModelSpec {self.name!r}: tracked_body: expected 0..{len(self.body_names) - 1}")
+        if any(not (0 <= i < n and 0 <= j < n) for i, j in self.gap_pairs):
+            raise ValueError(f"ModelSpec {self.name!r}: gap_pairs: expected state indices < {n}")
+        sizes = {"mass_scale": len(self.body_names), "stiffness_scale": self.n_links,
+                 "damping_scale": self.n_links}
+        for key, names in self.fault_params.items():
+            if key in sizes and len(names) != sizes[key]:
+                raise ValueError(f"ModelSpec {self.name!r}: fault_params[{key!r}]: expected "
+                                 f"{sizes[key]} parameter names, got {len(names)}")
 
     # -- sizes ----------------------------------------------------------------------------------
     @property
@@ -127,10 +138,6 @@ class ModelSpec:
     @property
     def n_bodies(self) -> int:
         return len(self.body_names)
-
-    @property
-    def n_links(self) -> int:
-        return len(self.fault_params.get("stiffness_scale", ()))
 
     def length(self, token: str) -> int:
         """Size named by a key's ``length`` (``"nx"``, ``"nu"``, ``"nbodies"``, ``"nlinks"``)."""
