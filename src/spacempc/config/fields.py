@@ -225,12 +225,13 @@ class KeySpec:
             return tuple(out)
         raise TypeError(f"{self.dotted}: no check for type {t!r}")  # pragma: no cover
 
-    def check_length(self, v: Any, n: int, model: str) -> None:
-        """Raise (naming the model) unless the vector ``v`` has ``n`` elements."""
+    def check_length(self, v: Any, n: int, model: str, given: Any = None) -> None:
+        """Raise (naming the model) unless the vector ``v`` has ``n`` elements (``given``: the
+        value as written, for the message)."""
         if self.type == "vec" and v is not None and len(v) != n:
             raise ScenarioError(
                 f"expected {n} values (model {model!r} has {n} {LENGTH_WORDS[self.length]}), "
-                f"got {len(v)}: {show(v)}", key=self.dotted)
+                f"got {len(v)}: {show(v if given is None else given)}", key=self.dotted)
 
 
 def _is_number(v: Any) -> bool:

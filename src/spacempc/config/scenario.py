@@ -100,6 +100,8 @@ class Scenario(BaseModel):
         if not isinstance(data, Mapping):
             return data
         data = dict(data)
+        if isinstance(info.context, dict):
+            info.context["raw"] = data  # the given values, for the messages of _check_across
         for name in SECTIONS:
             if name != "model" and data.get(name) is None:
                 data[name] = {}
@@ -128,9 +130,15 @@ class Scenario(BaseModel):
 
     # -- rules across keys ----------------------------------------------------------------------
     @model_validator(mode="after")
-    def _check_across(self):
+    def _check_across(self, info: ValidationInfo):
         spec = self.spec
         kind = spec.name
+        raw = (info.context or {}).get("raw") or {}
+
+        def given(section: str, name: str, value):
+            sec = raw.get(section)
+            return sec.get(name, value) if isinstance(sec, Mapping) else value
+
         for name in SECTIONS:
             obj = getattr(self, name)
             for k in type(obj).keys() if name != "model" else obj.keys():
@@ -148,7 +156,7 @@ class Scenario(BaseModel):
                     if v is None:
                         raise ScenarioError(f"missing; expected {k.expected()}", key=k.dotted)
                 if k.length is not None:
-                    k.check_length(v, spec.length(k.length), kind)
+                    k.check_length(v, spec.length(k.length), kind, given=given(name, k.name, v))
         if not self.scenario.name:
             raise ScenarioError("expected a non-empty string, got ''", key="scenario.name")
         if self.model.passive_index >= spec.n_bodies:
