@@ -105,12 +105,12 @@ def build_horizon(scenario: Scenario):
     return Horizon(scenario.horizon.T_f_s, scenario.horizon.alpha_per_s)
 
 
-def _controller_class(kind: str):
-    if kind == "ipopt":
+def _controller_class(scenario: Scenario):
+    if scenario.solver.kind == "ipopt":
         try:
             from spacempc.solver.ipopt import IpoptNMPC
         except ImportError as e:
-            raise ScenarioError(str(e), key="solver.kind") from e
+            raise ScenarioError(str(e), key="solver.kind", source=scenario.source_of("solver.kind")) from e
         return IpoptNMPC
     from spacempc.solver import CGMRES
 
@@ -122,7 +122,7 @@ def build_controller(scenario: Scenario, ocp=None):
     ``ipopt``: :class:`~spacempc.solver.ipopt.IpoptNMPC`, the exact NMPC of the same OCP),
     wrapped in a :class:`~spacempc.solver.supervisor.Supervisor` when ``supervisor.enabled``."""
     ocp = build_ocp(scenario) if ocp is None else ocp
-    solver_cls = _controller_class(scenario.solver.kind)
+    solver_cls = _controller_class(scenario)
     # pass the OCP's own parameter values: compiled kernels are shared by problems of the same
     # structure, whose default values may differ (e.g. two fuel weights)
     params = (dict(zip(ocp.param_names, [float(v) for v in ocp.param_defaults]))

@@ -283,7 +283,7 @@ def _summarise(result, built, wall_s: float) -> CellRun:
         "F_max": float(np.max(F)) if F.size else float("nan"),
         "F_max_final": float(np.max(final)) if final.size else float("nan"),
         "J_cl": closed_loop_cost(result, s),
-        "final_error_m": _finite_or_nan(m.get("final_error_m")),
+        "final_error_m": _finite_or_nan(m.final_error_m),
         "wall_s": wall_s,
     }
     reasons = []
