@@ -119,10 +119,11 @@ def objective_for(result) -> Objective:
 # ------------------------------------------------------------------------------------------------
 # The figures of merit, declared once
 # ------------------------------------------------------------------------------------------------
-def _m(text: str, unit: str = "-", *, show: tuple[str, ...] = (), optional: bool = False):
-    """One metric: its label, unit, the reports that show it, and whether it is left out of
-    ``metrics.json`` when it does not apply (``None``)."""
-    return field(default=None, metadata={"label": text, "unit": unit, "show": show,
+def _m(text: str, unit: str = "-", *, rank: int, show: tuple[str, ...] = (), optional: bool = False):
+    """One metric: its label, unit, its place in reports (``rank``; ``metrics.json`` keeps the
+    field order), the reports that show it, and whether it is left out of ``metrics.json`` when
+    it does not apply (``None``)."""
+    return field(default=None, metadata={"label": text, "unit": unit, "show": show, "rank": rank,
                                          "optional": optional})
 
 
@@ -152,31 +153,31 @@ class Metrics(Mapping):
     ``iterations_mean`` (GMRES).
     """
 
-    n_samples: int | None = _m("samples", show=(_C,))
-    duration_s: float | None = _m("duration", "s")
-    completed: bool | None = _m("completed", show=(_S, _C, _T))
-    n_ok: int | None = _m("updates ok", show=(_C,))
-    n_degraded: int | None = _m("updates degraded", show=(_C,))
-    n_failed: int | None = _m("updates failed", show=(_C,))
-    clean: bool | None = _m("clean", show=(_C,))
-    final_error_m: float | None = _m("final error", "m", show=(_S, _C, _P, _H, _T))
-    settling_time_s: float | None = _m("settling time", "s", show=(_S, _C, _P, _H, _T))
-    overshoot_m: float | None = _m("overshoot", "m", show=(_S, _C))
-    final_speed_mps: float | None = _m("final speed", "m/s", show=(_S, _C, _P))
-    impulse_Ns: float | None = _m("impulse", "N s", show=(_S, _C, _P, _H, _T))
-    firings: int | None = _m("firings", show=(_S, _C, _P, _H, _T))
-    firings_per_thruster: list | None = _m("firings per thruster")
-    on_time_s: list | None = _m("on-time per thruster", "s")
-    shortest_pulse_s: float | None = _m("shortest pulse", "s", show=(_T,))
-    time_both_on_s: float | None = _m("both opposing on", "s", show=(_S, _C, _T))
-    propellant_kg: float | None = _m("propellant", "kg", show=(_T,), optional=True)
-    max_gap_error_m: float | None = _m("max gap error", "m", show=(_S, _C, _P, _T), optional=True)
-    max_residual: float | None = _m("max ||F||", show=(_S, _C, _P))
-    final_residual: float | None = _m("final ||F||", show=(_S,))
-    median_residual: float | None = _m("median ||F||", show=(_C,))
-    update_time_median_s: float | None = _m("median update time", "s", show=(_S,))
-    update_time_max_s: float | None = _m("max update time", "s")
-    iterations_mean: float | None = _m("mean GMRES iterations")
+    n_samples: int | None = _m("samples", rank=21, show=(_C,))
+    duration_s: float | None = _m("duration", "s", rank=22)
+    completed: bool | None = _m("completed", rank=0, show=(_S, _C, _T))
+    n_ok: int | None = _m("updates ok", rank=18, show=(_C,))
+    n_degraded: int | None = _m("updates degraded", rank=19, show=(_C,))
+    n_failed: int | None = _m("updates failed", rank=20, show=(_C,))
+    clean: bool | None = _m("clean", rank=1, show=(_C,))
+    final_error_m: float | None = _m("final error", "m", rank=2, show=(_S, _C, _P, _H, _T))
+    settling_time_s: float | None = _m("settling time", "s", rank=3, show=(_S, _C, _P, _H, _T))
+    overshoot_m: float | None = _m("overshoot", "m", rank=4, show=(_S, _C))
+    final_speed_mps: float | None = _m("final speed", "m/s", rank=5, show=(_S, _C, _P))
+    impulse_Ns: float | None = _m("impulse", "N s", rank=7, show=(_S, _C, _P, _H, _T))
+    firings: int | None = _m("firings", rank=9, show=(_S, _C, _P, _H, _T))
+    firings_per_thruster: list | None = _m("firings per thruster", rank=23)
+    on_time_s: list | None = _m("on-time per thruster", "s", rank=24)
+    shortest_pulse_s: float | None = _m("shortest pulse", "s", rank=10, show=(_T,))
+    time_both_on_s: float | None = _m("both opposing on", "s", rank=11, show=(_S, _C, _T))
+    propellant_kg: float | None = _m("propellant", "kg", rank=8, show=(_T,), optional=True)
+    max_gap_error_m: float | None = _m("max gap error", "m", rank=6, show=(_S, _C, _P, _T), optional=True)
+    max_residual: float | None = _m("max ||F||", rank=12, show=(_S, _C, _P))
+    final_residual: float | None = _m("final ||F||", rank=13, show=(_S,))
+    median_residual: float | None = _m("median ||F||", rank=14, show=(_C,))
+    update_time_median_s: float | None = _m("median update time", "s", rank=15, show=(_S,))
+    update_time_max_s: float | None = _m("max update time", "s", rank=16)
+    iterations_mean: float | None = _m("mean GMRES iterations", rank=17)
 
     # -- the mapping view -----------------------------------------------------------------------
     def _present(self) -> list[str]:
@@ -215,9 +216,12 @@ class Metrics(Mapping):
 
 
 def names(report: str | None = None) -> tuple[str, ...]:
-    """Metric names in order; ``report``: only those shown by ``"summary"`` (CLI), ``"campaign"``
-    (the campaign's columns), ``"percentile"``, ``"histogram"`` or ``"compare"``."""
-    return tuple(f.name for f in fields(Metrics) if report is None or report in f.metadata["show"])
+    """Metric names in the order of ``metrics.json``; ``report``: only those shown by ``"summary"`` (CLI), ``"campaign"``
+    (the campaign's columns), ``"percentile"``, ``"histogram"`` or ``"compare"``, in report order."""
+    if report is None:
+        return tuple(f.name for f in fields(Metrics))
+    shown = [f for f in fields(Metrics) if report in f.metadata["show"]]
+    return tuple(f.name for f in sorted(shown, key=lambda f: f.metadata["rank"]))
 
 
 def _field(name: str):
