@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-__all__ = ["OCP", "InputBound"]
+__all__ = ["OCP", "InputBound", "Inequality"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,26 @@ class InputBound:
         """The equality ``C_i(u, v) = 0`` for this box."""
         ubar = sp.Float(self.centre)
         return (self.u - ubar) ** 2 - sp.Float(self.half_width) ** 2 + self.v**2
+
+
+@dataclass(frozen=True)
+class Inequality:
+    """One general inequality ``g(t, x, u, p) <= 0`` in slack form (eq. 16-18 of the paper).
+
+    The constraint is ``g + v^2 = 0`` with the dummy (slack) input ``v`` and multiplier ``mu``;
+    ``-dummy_weight * v`` is added to the stage cost, as for the input boxes, so that ``v > 0``
+    is selected and ``mu = dummy_weight / (2 v) > 0`` stays away from zero when ``g < 0``.
+    """
+
+    g: sp.Expr
+    v: sp.Symbol
+    mu: sp.Symbol
+    dummy_weight: float
+    name: str
+
+    def expr(self) -> sp.Expr:
+        """The equality ``g + v^2 = 0``."""
+        return self.g + self.v**2
 
 
 def _split_names(names: str | list[str] | tuple[str, ...], what: str) -> list[str]:
@@ -124,6 +144,12 @@ class OCP:
         self.terminal_cost = sp.Integer(0)
         self.constraints: list = []
         self._names: set[str] = {"t"}
+        self._ineq: list[Inequality] = []
+        # implicit dynamics (eq. 1): mass_matrix(t, x, p) a = forcing(t, x, u, p)
+        self._a: list[sp.Symbol] = []
+        self.acceleration_units: list[str] = []
+        self.mass_matrix = None
+        self.forcing: list = []
 
     # ------------------------------------------------------------------ declaration
     def _new_symbols(self, names, what) -> list[sp.Symbol]:
@@ -205,6 +231,101 @@ class OCP:
         self._bounds.append(InputBound(u, lo, hi, v, mu, w))
         return v
 
+    def inequality(self, expr, dummy_weight: float = 1e-2, name: str | None = None) -> sp.Symbol:
+        """General inequality ``g(t, x, u, p) <= 0`` on states and inputs (eq. 16-18).
+
+        Turned into the equality ``g + v^2 = 0`` with a new dummy (slack) input ``v`` and a
+        multiplier ``mu``, exactly like the input boxes (:meth:`bound_input`), and
+        ``-dummy_weight * v`` added to the stage cost.
+
+        Parameters
+        ----------
+        expr : sympy relational or expression
+            ``lhs <= rhs`` (or ``lhs >= rhs``, or ``<``/``>``, treated alike), or an expression
+            ``g`` meaning ``g <= 0``. May use ``t``, the states, the inputs and parameters.
+        dummy_weight : float, optional
+            ``r_d > 0`` (units of the cost per unit of ``v``), default 1e-2: small, so the
+            optimum is barely moved (``mu = r_d / (2 v)``) and the dummy branch ``v > 0`` is
+            selected. It must be > 0: with 0 the multiplier of an inactive constraint is 0 and
+            the dummy's curvature ``2 mu`` vanishes (a singular Newton system).
+        name : str, optional
+            Name of the constraint (reports); default ``g<k>``.
+
+        Returns
+        -------
+        sympy.Symbol
+            The dummy input ``v`` (named ``v_<name>``).
+
+        Examples
+        --------
+        >>> import spacempc as smp
+        >>> ocp = smp.OCP("di")
+        >>> x1, x2 = ocp.states("x1 x2", units="m m/s")
+        >>> (u1,) = ocp.inputs("u1", units="N")
+        >>> v = ocp.inequality(x2 <= 0.5, name="speed")
+        >>> ocp.inequalities[0].g, v
+        (x2 - 0.5, v_speed)
+        """
+        if isinstance(expr, bool) or expr is sp.true or expr is sp.false:
+            raise ValueError(f"inequality: the constraint is always {bool(expr)}; expected an expression of x, u, p")
+        if isinstance(expr, (sp.LessThan, sp.StrictLessThan)):
+            g = sp.sympify(expr.lhs) - sp.sympify(expr.rhs)
+        elif isinstance(expr, (sp.GreaterThan, sp.StrictGreaterThan)):
+            g = sp.sympify(expr.rhs) - sp.sympify(expr.lhs)
+        elif isinstance(expr, sp.Relational):
+            raise ValueError(f"inequality: expected <=, <, >= or >, got {type(expr).__name__} in {expr}")
+        else:
+            try:
+                g = sp.sympify(expr)
+            except (TypeError, sp.SympifyError):
+                raise TypeError(f"inequality: expected an expression or a relational, got {expr!r}") from None
+        try:
+            w = float(dummy_weight)
+        except (TypeError, ValueError):
+            raise TypeError(f"inequality: dummy_weight must be a number, got {dummy_weight!r}") from None
+        if not (math.isfinite(w) and w > 0):
+            raise ValueError(f"inequality: dummy_weight must be finite and > 0, got {dummy_weight!r}")
+        allowed = set(self._x) | set(self._u) | set(self._p) | {self.t}
+        extra = g.free_symbols - allowed
+        if extra:
+            names = ", ".join(sorted(s.name for s in extra))
+            raise ValueError(f"inequality: uses symbols that are not states, inputs or parameters: {names}")
+        nm = f"g{len(self._ineq) + 1}" if name is None else name
+        (nm,) = _split_names(nm, "inequality name")
+        v, mu = self._new_symbols([f"v_{nm}", f"mu_{nm}"], "inequality")
+        self._ineq.append(Inequality(g, v, mu, w, nm))
+        return v
+
+    def accelerations(self, names, units=None) -> tuple[sp.Symbol, ...]:
+        """Declare acceleration symbols ``a`` of implicit dynamics ``M(t, x, p) a = r(t, x, u, p)``.
+
+        Use them in :attr:`dynamics` (e.g. ``q' = qd, qd' = a``) and set :attr:`mass_matrix`
+        (symmetric positive definite, ``(na, na)``) and :attr:`forcing` (``(na,)``, the paper's
+        ``Q - C``). The compiled kernels never invert ``M`` symbolically: they solve
+        ``M a = r`` (Cholesky) numerically at every call, and the derivatives by one more
+        solve each (see :mod:`spacempc.codegen`).
+
+        Examples
+        --------
+        >>> import spacempc as smp, sympy as sp
+        >>> ocp = smp.OCP("pendulum_like")
+        >>> q, qd = ocp.states("q qd", units="rad rad/s")
+        >>> (tau,) = ocp.inputs("tau", units="N*m")
+        >>> (a,) = ocp.accelerations("qdd", units="rad/s^2")
+        >>> ocp.dynamics = [qd, a]
+        >>> ocp.mass_matrix = sp.Matrix([[2 + sp.cos(q)]])
+        >>> ocp.forcing = [tau]
+        >>> ocp.stage_cost = q**2 + tau**2
+        >>> ocp.validate(); ocp.is_implicit
+        True
+        """
+        ns = _split_names(names, "accelerations")
+        us = _split_units(units, len(ns), "accelerations")
+        syms = self._new_symbols(ns, "accelerations")
+        self._a += syms
+        self.acceleration_units += us
+        return tuple(syms)
+
     # ------------------------------------------------------------------ derived views
     @property
     def x(self) -> list[sp.Symbol]:
@@ -220,19 +341,38 @@ class OCP:
 
     @property
     def v(self) -> list[sp.Symbol]:
-        """Dummy inputs, one per input box."""
-        return [b.v for b in self._bounds]
+        """Dummy inputs: one per input box, then one per inequality."""
+        return [b.v for b in self._bounds] + [g.v for g in self._ineq]
 
     @property
     def mu(self) -> list[sp.Symbol]:
-        """Multipliers: one per input box, then one per extra equality constraint."""
+        """Multipliers: one per input box, one per inequality, then one per extra equality."""
         if len(self._mu_eq) != len(self.constraints):
             self._mu_eq = [sp.Symbol(f"mu_c{i + 1}", real=True) for i in range(len(self.constraints))]
-        return [b.mu for b in self._bounds] + list(self._mu_eq)
+        return [b.mu for b in self._bounds] + [g.mu for g in self._ineq] + list(self._mu_eq)
 
     @property
     def bounds(self) -> list[InputBound]:
         return list(self._bounds)
+
+    @property
+    def inequalities(self) -> list[Inequality]:
+        return list(self._ineq)
+
+    @property
+    def ng(self) -> int:
+        """Number of general inequalities (:meth:`inequality`)."""
+        return len(self._ineq)
+
+    @property
+    def a(self) -> list[sp.Symbol]:
+        """Acceleration symbols of the implicit dynamics (empty for explicit problems)."""
+        return list(self._a)
+
+    @property
+    def is_implicit(self) -> bool:
+        """True when the dynamics use accelerations solved from ``M a = r`` (:meth:`accelerations`)."""
+        return bool(self._a)
 
     @property
     def nx(self) -> int:
@@ -244,12 +384,13 @@ class OCP:
 
     @property
     def nv(self) -> int:
-        return len(self._bounds)
+        """Number of dummy inputs: input boxes and inequalities."""
+        return len(self._bounds) + len(self._ineq)
 
     @property
     def nc(self) -> int:
-        """Number of equality constraints (input boxes included) = number of multipliers."""
-        return len(self._bounds) + len(self.constraints)
+        """Number of equality constraints (boxes and inequalities included) = number of multipliers."""
+        return len(self._bounds) + len(self._ineq) + len(self.constraints)
 
     @property
     def nuc(self) -> int:
@@ -300,8 +441,10 @@ class OCP:
         return hi
 
     def constraint_exprs(self) -> list[sp.Expr]:
-        """All equalities ``C = 0``: the input boxes first, then :attr:`constraints`."""
-        return [b.expr() for b in self._bounds] + [sp.sympify(c) for c in self.constraints]
+        """All equalities ``C = 0``: the input boxes first, the inequalities in slack form, then
+        :attr:`constraints`."""
+        return ([b.expr() for b in self._bounds] + [g.expr() for g in self._ineq]
+                + [sp.sympify(c) for c in self.constraints])
 
     def full_stage_cost(self) -> sp.Expr:
         """``L`` including ``-dummy_weight * v`` for boxes declared with a dummy weight."""
@@ -309,10 +452,13 @@ class OCP:
         for b in self._bounds:
             if b.dummy_weight != 0.0:
                 L = L - sp.Float(b.dummy_weight) * b.v
+        for g in self._ineq:
+            L = L - sp.Float(g.dummy_weight) * g.v
         return L
 
     def hamiltonian(self, lmd: list[sp.Symbol]) -> sp.Expr:
-        """``H = L + lmd' f + mu' C`` (SPEC §5)."""
+        """``H = L + lmd' f + mu' C`` (SPEC §5); for implicit dynamics ``f`` holds the
+        acceleration symbols :attr:`a`."""
         H = self.full_stage_cost()
         for li, fi in zip(lmd, self.dynamics):
             H += li * sp.sympify(fi)
@@ -337,7 +483,8 @@ class OCP:
             )
         allowed_f = set(self._x) | set(self._u) | set(self._p) | {self.t}
         allowed_L = allowed_f | set(self.v)
-        checks = [(f"dynamics[{i}]", e, allowed_f) for i, e in enumerate(dyn)]
+        checks = [(f"dynamics[{i}]", e, allowed_f | set(self._a)) for i, e in enumerate(dyn)]
+        checks += self._implicit_checks(allowed_f)
         checks.append(("stage_cost", self.stage_cost, allowed_L))
         checks.append(("terminal_cost", self.terminal_cost, set(self._x) | set(self._p) | {self.t}))
         checks += [(f"constraints[{i}]", c, allowed_L) for i, c in enumerate(self.constraints)]
@@ -353,6 +500,36 @@ class OCP:
             if e.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
                 raise ValueError(f"problem {self.name!r}: {what} contains an infinity or NaN")
 
+    def _implicit_checks(self, allowed_f) -> list:
+        """Shape and symbol checks of ``mass_matrix`` and ``forcing`` (implicit dynamics)."""
+        na = len(self._a)
+        if na == 0:
+            if self.mass_matrix is not None or len(self.forcing):
+                raise ValueError(f"problem {self.name!r}: mass_matrix/forcing given but no accelerations "
+                                 "declared (use ocp.accelerations)")
+            return []
+        if self.mass_matrix is None:
+            raise ValueError(f"problem {self.name!r}: accelerations declared but no mass_matrix")
+        try:
+            M = sp.Matrix(self.mass_matrix)
+            r = [sp.sympify(e) for e in list(self.forcing)]
+        except (TypeError, ValueError, sp.SympifyError) as exc:
+            raise TypeError(f"problem {self.name!r}: mass_matrix/forcing must be SymPy expressions ({exc})") from None
+        if M.shape != (na, na):
+            raise ValueError(f"problem {self.name!r}: mass_matrix has shape {M.shape}, expected ({na}, {na}) "
+                             "(one row and column per acceleration)")
+        if len(r) != na:
+            raise ValueError(f"problem {self.name!r}: forcing has {len(r)} entries, expected {na}")
+        for i in range(na):
+            for j in range(i + 1, na):
+                if M[i, j] != M[j, i] and sp.expand(M[i, j] - M[j, i]) != 0:
+                    raise ValueError(f"problem {self.name!r}: mass_matrix is not symmetric "
+                                     f"(entries [{i}, {j}] and [{j}, {i}] differ)")
+        allowed_M = set(self._x) | set(self._p) | {self.t}
+        out = [(f"mass_matrix[{i}, {j}]", M[i, j], allowed_M) for i in range(na) for j in range(na)]
+        out += [(f"forcing[{i}]", e, allowed_f) for i, e in enumerate(r)]
+        return out
+
     def hash(self) -> str:
         """Digest of the symbolic problem: changes with any expression, not with parameter values."""
         parts = [
@@ -366,10 +543,19 @@ class OCP:
             sp.srepr(sp.sympify(self.terminal_cost)),
             sp.srepr([sp.sympify(c) for c in self.constraints]),
         ]
+        # only present when used, so the digest of an explicit problem without inequalities
+        # is what it always was
+        if self._ineq:
+            parts.append(sp.srepr([(g.name, g.g, g.dummy_weight) for g in self._ineq]))
+        if self._a:
+            parts.append(repr([s.name for s in self._a]))
+            parts.append(sp.srepr(sp.Matrix(self.mass_matrix)))
+            parts.append(sp.srepr([sp.sympify(e) for e in self.forcing]))
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
 
     def __repr__(self) -> str:
         return (
             f"OCP({self.name!r}, states={self.state_names}, inputs={self.input_names}, "
-            f"params={self.param_names}, boxes={len(self._bounds)}, constraints={len(self.constraints)})"
+            f"params={self.param_names}, boxes={len(self._bounds)}, inequalities={len(self._ineq)}, "
+            f"constraints={len(self.constraints)}, implicit={self.is_implicit})"
         )
