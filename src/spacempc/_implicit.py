@@ -26,16 +26,6 @@ import sympy as sp
 __all__ = ["derive_implicit"]
 
 
-def _jvp(exprs, pairs):
-    """Directional derivatives ``sum_s d(e)/ds * ds`` of each expression of ``exprs``."""
-    out = []
-    for e in exprs:
-        e = sp.sympify(e)
-        fs = e.free_symbols
-        out.append(sp.Add(*[e.diff(s) * d for s, d in pairs if s in fs]))
-    return out
-
-
 class _Kernel:
     """One generated kernel: solves with ``M`` interleaved with straight-line code."""
 
@@ -94,7 +84,7 @@ class _Kernel:
             sizes.append(len(rhs))
         flat += [e for _, e in outputs]
         flat = [sp.sympify(e).xreplace(self.subs) for e in flat]
-        repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), optimizations="basic")
+        repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), optimizations=None, order="none")
         for s, e in repl:
             level[s] = max([level.get(v, 0) for v in e.free_symbols], default=0)
         done = [False] * len(repl)
@@ -238,29 +228,84 @@ def derive_implicit(ocp, head, lines_for, vec, mat) -> str:
     M = sp.Matrix(ocp.mass_matrix)
     r = [sp.sympify(e) for e in ocp.forcing]
     fvec = [sp.sympify(e) for e in ocp.dynamics]
-    R = list(M * sp.Matrix(A) - sp.Matrix(r))
-    H = ocp.hamiltonian(lmd)
-    Hh = H - sum(n_ * R_ for n_, R_ in zip(nus, R))
-    hx = [Hh.diff(s) for s in X]
-    hz = [Hh.diff(s) for s in Z]
-    Ha = [H.diff(s) for s in A]
-    Hha = [Hh.diff(s) for s in A]
-    base = list(zip(X, dxs)) + list(zip(Z, dzs)) + [(ocp.t, dts)]
-    minus_dR = [-e for e in _jvp(R, base)]
-    f_dir = _jvp(fvec, base + list(zip(A, das)))
-    Hha_dir = _jvp(Hha, base + list(zip(lmd, dls)) + list(zip(A, das)))
-    full = base + list(zip(lmd, dls)) + list(zip(A, das)) + list(zip(nus, dns))
-    hx_dir = _jvp(hx, full)
-    hz_dir = _jvp(hz, full)
+    # H = G + lmd' f with G = L + mu' C; Hh = H - nu' (M a - r). Every derivative is assembled
+    # from derivatives of the (small) components G, f_k, M_ij, r_i: differentiating the
+    # assembled Hh would walk one huge expression per symbol.
+    G = ocp.full_stage_cost() + sum(m_ * c_ for m_, c_ in zip(ocp.mu, ocp.constraint_exprs()))
+    W = X + Z
+    dirW = dict(zip(X, dxs)) | dict(zip(Z, dzs)) | {ocp.t: dts}
+    dirWA = dirW | dict(zip(A, das))
+
+    def grad(e, syms):
+        fs = e.free_symbols
+        return {q: e.diff(q) for q in syms if q in fs}
+
+    memo: dict = {}
+
+    def jvp(e, dirs):
+        e = sp.sympify(e)
+        key = (e, id(dirs))
+        if key not in memo:
+            fs = e.free_symbols
+            memo[key] = sp.Add(*[e.diff(q) * dq for q, dq in dirs.items() if q in fs])
+        return memo[key]
+
+    def Mel(i, j):
+        return M[i, j] if i >= j else M[j, i]
+
+    gG = grad(G, W)
+    gf = [grad(e, W) for e in fvec]
+    gM = {(i, j): grad(M[i, j], X) for i in range(na) for j in range(i + 1)}
+    gr = [grad(e, W) for e in r]
+    zero = sp.Integer(0)
+
+    def gMel(i, j, w):
+        return gM[(i, j) if i >= j else (j, i)].get(w, zero)
+
+    def Rw(i, w):  # d(M a - r)_i / dw at fixed a
+        return sp.Add(*[gMel(i, j, w) * A[j] for j in range(na)]) - gr[i].get(w, zero)
+
+    hh = {w: gG.get(w, zero) + sp.Add(*[lmd[k] * gf[k].get(w, zero) for k in range(nx)])
+          - sp.Add(*[nus[i] * Rw(i, w) for i in range(na)]) for w in W}
+    hx = [hh[w] for w in X]
+    hz = [hh[w] for w in Z]
+    fa = [[e.diff(aj) for aj in A] for e in fvec]
+    Ha = [sp.Add(*[lmd[k] * fa[k][j] for k in range(nx)]) for j in range(na)]
+    dM = {(i, j): jvp(M[i, j], dirW) for i in range(na) for j in range(i + 1)}
+
+    def dMel(i, j):
+        return dM[(i, j) if i >= j else (j, i)]
+
+    minus_dR = [-(sp.Add(*[dMel(i, j) * A[j] for j in range(na)]) - jvp(r[i], dirW)) for i in range(na)]
+    f_dir = [jvp(e, dirWA) for e in fvec]
+    Hha_dir = [sp.Add(*[dls[k] * fa[k][j] + lmd[k] * jvp(fa[k][j], dirWA) for k in range(nx)])
+               - sp.Add(*[nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
+
+    def hh_dir(w):
+        out = jvp(gG.get(w, zero), dirW)
+        for k in range(nx):
+            e = gf[k].get(w, zero)
+            if e != 0:
+                out += dls[k] * e + lmd[k] * jvp(e, dirWA)
+        for i in range(na):
+            out -= dns[i] * Rw(i, w)
+            acc = -jvp(gr[i].get(w, zero), dirW)
+            for j in range(na):
+                e = gMel(i, j, w)
+                if e != 0:
+                    acc += jvp(e, dirW) * A[j] + e * das[j]
+            out -= nus[i] * acc
+        return out
+
+    hx_dir = [hh_dir(w) for w in X]
+    hz_dir = [hh_dir(w) for w in Z]
     phi = sp.sympify(ocp.terminal_cost)
     phix = [phi.diff(s) for s in X]
     phixx = sp.Matrix(phix).jacobian(sp.Matrix(X))
     phixt = [e.diff(ocp.t) for e in phix]
     phix_dir = list(phixx * sp.Matrix(dxs) + sp.Matrix(phixt) * dts)
     iv = [ocp.nu + i for i in range(ocp.nv)]
-    hvv = [H.diff(Z[i], 2) for i in iv] or [sp.Integer(0)]
-    if any(e.has(*A) for e in hvv):  # pragma: no cover - validate() keeps dummies out of f and r
-        raise ValueError(f"problem {ocp.name!r}: the dynamics depend on a dummy input")
+    hvv = [G.diff(Z[i], 2) for i in iv] or [sp.Integer(0)]
 
     K = _Kernel(M, subs, printer)
     sol_a = (A, r)
@@ -277,15 +322,25 @@ def derive_implicit(ocp, head, lines_for, vec, mat) -> str:
         body.append("")
         body.append("")
 
+    def fast_lines(outputs):
+        flat, targets = [], []
+        for name, exprs in outputs:
+            for idx, e in exprs:
+                flat.append(sp.sympify(e).xreplace(subs))
+                targets.append(f"{name}[{idx}]")
+        repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), optimizations=None, order="none")
+        pr = printer.doprint
+        return [f"    {q} = {pr(e)}" for q, e in repl] + [f"    {t_} = {pr(e)}" for t_, e in zip(targets, reduced)]
+
     def plain(sig, outputs, ret=None):
         body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")')
         body.append(f"def {sig}:")
         if ret is not None:
-            lines = lines_for([("_r", [("0", ret)])], subs)
+            lines = fast_lines([("_r", [("0", ret)])])
             lines[-1] = lines[-1].replace("_r[0] = ", "return ", 1)
             body.extend(lines)
         else:
-            body.extend(lines_for(outputs, subs) or ["    pass"])
+            body.extend(fast_lines(outputs) or ["    pass"])
         body.append("")
         body.append("")
 

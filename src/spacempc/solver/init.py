@@ -17,7 +17,8 @@ class InitialisationError(RuntimeError):
 
 def default_guess(problem, t: float, x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """A starting stage ``z``: inputs at their box centres (0 if unbounded), each dummy at
-    half the box width with the sign that makes its multiplier positive, multipliers 0.01."""
+    half the box width with the sign that makes its multiplier positive, each inequality's
+    slack at ``sqrt(max(-g, 0.01))`` (``g`` at the guess), multipliers 0.01."""
     ocp = problem.ocp
     z = np.zeros(ocp.nuc)
     for i, b in enumerate(ocp.bounds):
@@ -30,6 +31,13 @@ def default_guess(problem, t: float, x: np.ndarray, p: np.ndarray) -> np.ndarray
     for i, b in enumerate(ocp.bounds):
         sign = -1.0 if hu[nu + i] > 0 else 1.0
         z[nu + i] = sign * 0.5 * b.half_width
+    if ocp.ng:
+        # inequality slacks: g + v^2 = 0 at the guess where g < 0, else a small v
+        g = np.zeros(max(ocp.ng, 1))
+        problem.g_ineq(t, x, z, p, g)
+        nb = len(ocp.bounds)
+        for k in range(ocp.ng):
+            z[nu + nb + k] = float(np.sqrt(max(-g[k], 1e-2)))
     z[nu + nv:] = 0.01
     return z
 

@@ -288,6 +288,16 @@ class IpoptNMPC(NMPCController):
         mapping.update({s: z[i] for i, s in enumerate(ocp.u + ocp.v)})
         mapping.update({s: p[i] for i, s in enumerate(ocp.p)})
         conv = lambda e: sympy_to_casadi(e, mapping)  # noqa: E731
+        if ocp.is_implicit:
+            # implicit dynamics M(x) a = r(x, u): CasADi's own linear solve (SX), its derivatives
+            # by CasADi's AD; an independent path from the compiled Cholesky kernels
+            na = len(ocp.a)
+            Mc = ca.SX(na, na)
+            for i in range(na):
+                for j in range(na):
+                    Mc[i, j] = conv(ocp.mass_matrix[i, j])
+            a = ca.solve(Mc, ca.vertcat(*[conv(e) for e in ocp.forcing]))
+            mapping.update({s: a[i] for i, s in enumerate(ocp.a)})
         fx = ca.vertcat(*[conv(e) for e in ocp.dynamics])
         L = conv(ocp.full_stage_cost())
         C = ca.vertcat(*[conv(e) for e in ocp.constraint_exprs()]) if nc else ca.SX(0, 1)
