@@ -2,8 +2,8 @@
 
 The mass matrix ``M`` (the paper's ``H(q)``, symmetric positive definite) is never inverted
 symbolically. Each generated kernel computes ``M`` and the forcing ``r = Q - C`` as straight-line
-code, factors ``M = L L'`` numerically (an unrolled Cholesky factorisation whose structural zeros,
-e.g. between separate bodies, are skipped) and solves:
+code, factors ``M = L D L'`` numerically (an unrolled square-root-free Cholesky factorisation
+whose structural zeros, e.g. between separate bodies, are skipped) and solves:
 
 * ``a = M^-1 r``: the accelerations, which the dynamics ``f(t, x, u, a, p)`` use as symbols;
 * ``nu = M^-1 H_a``: the adjoint of the residual ``R = M a - r``. With the augmented Hamiltonian
@@ -44,27 +44,30 @@ class _Kernel:
         self.nz = nz
 
     def _chol_lines(self, ind):
+        """``M = L D L'`` (``L`` unit lower triangular): no square roots, and for a diagonal
+        ``M`` the solve is exactly ``b_i * (1 / M_ii)``."""
         n, nz, lines = self.n, self.nz, []
         for j in range(n):
-            acc = " - ".join([f"_M{j}_{j}"] + [f"_L{j}_{k} * _L{j}_{k}" for k in range(j) if nz[j][k]])
-            lines.append(f"{ind}_L{j}_{j} = math.sqrt({acc})")
-            lines.append(f"{ind}_iL{j} = 1.0 / _L{j}_{j}")
+            acc = " - ".join([f"_M{j}_{j}"] + [f"_L{j}_{k} * _L{j}_{k} * _D{k}" for k in range(j) if nz[j][k]])
+            lines.append(f"{ind}_D{j} = {acc}")
+            lines.append(f"{ind}_iD{j} = 1.0 / _D{j}")
             for i in range(j + 1, n):
                 if nz[i][j]:
-                    terms = [f"_L{i}_{k} * _L{j}_{k}" for k in range(j) if nz[i][k] and nz[j][k]]
+                    terms = [f"_L{i}_{k} * _L{j}_{k} * _D{k}" for k in range(j) if nz[i][k] and nz[j][k]]
                     m = f"_M{i}_{j}" if self.M[i, j] != 0 else "0.0"
                     acc = " - ".join([m] + terms)
-                    lines.append(f"{ind}_L{i}_{j} = ({acc}) * _iL{j}")
+                    lines.append(f"{ind}_L{i}_{j} = ({acc}) * _iD{j}")
         return lines
 
     def _solve_lines(self, b: list[str], out: list[str], ind):
         n, nz, lines = self.n, self.nz, []
         for i in range(n):
-            acc = " - ".join([b[i]] + [f"_L{i}_{k} * _y{k}" for k in range(i) if nz[i][k]])
-            lines.append(f"{ind}_y{i} = ({acc}) * _iL{i}")
+            terms = [f"_L{i}_{k} * _y{k}" for k in range(i) if nz[i][k]]
+            lines.append(f"{ind}_y{i} = " + (" - ".join([b[i]] + terms) if terms else b[i]))
         for i in range(n - 1, -1, -1):
-            acc = " - ".join([f"_y{i}"] + [f"_L{k}_{i} * {out[k]}" for k in range(i + 1, n) if nz[k][i]])
-            lines.append(f"{ind}{out[i]} = ({acc}) * _iL{i}")
+            terms = [f"_L{k}_{i} * {out[k]}" for k in range(i + 1, n) if nz[k][i]]
+            head = f"_y{i} * _iD{i}"
+            lines.append(f"{ind}{out[i]} = " + (" - ".join([head] + terms) if terms else head))
         return lines
 
     def body(self, solves, outputs, ind="    "):

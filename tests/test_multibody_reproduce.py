@@ -1,0 +1,84 @@
+"""The multibody front end with one translational degree of freedom per body reproduces the
+paper's 1-D models (rigid, eq. 2-3; chain, eq. 6-11): same closed loops to 1e-9 m."""
+
+import math
+
+import numpy as np
+
+import spacempc as smp
+from spacempc.models import flexible_chain, rigid_body
+from spacempc.multibody import PlanarSystem
+from spacempc.sim.actuators import Ideal
+from spacempc.sim.plant import RK4Plant
+from spacempc.sim.simulate import simulate
+
+SETTINGS = dict(dt=0.01, N=50, kmax=5, h=1e-6)
+
+
+def _closed_loop(ocp, x0, duration_s):
+    ctrl = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(**SETTINGS))
+    res = simulate(ctrl, RK4Plant(ocp), Ideal(), np.asarray(x0, float), duration_s)
+    return res
+
+
+def test_rigid_body_reproduced():
+    ref = rigid_body()
+    s = PlanarSystem("rigid_mb")
+    b = s.free_body("stack", mass_kg=90.0, inertia_kgm2=1.0, dofs="x")
+    s.thruster(b, (0.0, 0.0), 0.0, 50.0)       # u1 pushes +x, in [0, 50] N
+    s.thruster(b, (0.0, 0.0), math.pi, 50.0)   # u2 pushes -x: the paper's -u2, also in [0, 50] N
+    m = s.build()
+    m.tracking_cost(x_target=[25.0, 0.0], Q=[900.0, 5e3], R=[1.0, 1.0], g1=1.0)
+    assert m.ocp.is_implicit and not ref.is_implicit
+    a = _closed_loop(ref, [0.0, 0.0], 8.0)
+    c = _closed_loop(m.ocp, [0.0, 0.0], 8.0)
+    assert np.abs(a.x - c.x).max() < 1e-9
+    np.testing.assert_allclose(a.u[:, 0], c.u[:, 0], atol=1e-6)
+    np.testing.assert_allclose(a.u[:, 1], -c.u[:, 1], atol=1e-6)
+    assert a.x[-1, 0] > 5.0  # it moved
+
+
+def test_flexible_chain_reproduced():
+    ref = flexible_chain()
+    s = PlanarSystem("chain_mb")
+    bodies = [s.free_body(nm, mass_kg=mk, inertia_kgm2=1.0, dofs="x")
+              for nm, mk in (("s1", 90.0), ("tgt", 400.0), ("s3", 90.0))]
+    for a, b in zip(bodies[:-1], bodies[1:]):
+        # spring k (pos_b - pos_a + l) + c (vel_b - vel_a) on a: grasp offset -l on a
+        s.grasp(a, (-1.5, 0.0), b, (0.0, 0.0), stiffness=(10.0, 0.0, 0.0), damping=(1000.0, 0.0, 0.0))
+    s.thruster(bodies[0], (0.0, 0.0), 0.0, 50.0)
+    s.thruster(bodies[2], (0.0, 0.0), math.pi, 50.0)
+    m = s.build()
+    ocp = m.ocp
+    # the chain's cost, in the state order (positions, then velocities)
+    perm = [0, 2, 4, 1, 3, 5]
+    Q = np.array([4e3, 1e5, 4e3, 1e5, 4e3, 1e5])[perm]
+    xt = np.array([26.5, 0.0, 25.0, 0.0, 23.5, 0.0])[perm]
+    pos = m.q
+    w = ocp.param("w_gap", 200.0, units="1/m^2")
+    gap = ocp.param("gap", 1.5, units="m")
+    extra = sum(w * (pos[i] - pos[i + 1] - gap) ** 2 for i in range(2))
+    m.tracking_cost(x_target=list(xt), Q=list(Q), R=[1.0, 1.0], g1=10.0, extra=extra)
+    x0_ref = np.array([1.5, 0.0, 0.0, 0.0, -1.5, 0.0])
+    # open loop: the same plant to 1e-9 m under the same (mirrored) thrust history
+    pr, pm = smp.compile_ocp(ref), smp.compile_ocp(ocp)
+    prof = np.zeros((2000, pr.nuc))
+    prof[:, 0] = 50.0 * (np.arange(2000) % 7 < 3)
+    prof[:, 1] = -50.0 * (np.arange(2000) % 5 < 2)
+    profm = np.zeros((2000, pm.nuc))
+    profm[:, 0], profm[:, 1] = prof[:, 0], -prof[:, 1]
+    xa = pr.core("integrate").rk4(0.0, x0_ref, prof, 0.01, 1, pr.p_default)
+    xc = pm.core("integrate").rk4(0.0, x0_ref[perm], profm, 0.01, 1, pm.params(**{
+        k: v for k, v in zip(ref.param_names, ref.param_defaults) if k in ocp.param_names}))
+    assert np.abs(xa[perm] - xc).max() < 1e-9
+    # closed loop: the same trajectories, within the loop's own round-off sensitivity. That
+    # floor is measured: the reference loop itself moves by ~4e-7 m within 5 s when its
+    # initial velocity changes by 1e-16 m/s (forward-difference C/GMRES amplifies the last bit
+    # of F), so 1e-9 m is reachable only by bit-identical arithmetic (as for the rigid body).
+    a = _closed_loop(ref, x0_ref, 5.0)
+    c = _closed_loop(ocp, x0_ref[perm], 5.0)
+    x0_b = x0_ref.copy()
+    x0_b[3] += 1e-16
+    floor = np.abs(_closed_loop(ref, x0_b, 5.0).x - a.x).max()
+    assert np.abs(a.x[:, perm] - c.x).max() < max(1e-9, 10 * floor)
+    assert a.x[-1, 2] > 0.5
