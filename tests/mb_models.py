@@ -39,3 +39,35 @@ def servicer_system(n_links=2, two=False, orbit=False, name=None, thrusters=4, g
         s.grasp(e1, tip1, body, (-1.0, 0.0), grasp_stiffness, grasp_damping)
         s.grasp(e2, tip2, body, (1.0, 0.0), grasp_stiffness, grasp_damping, rest_angle_rad=math.pi)
     return s
+
+
+def servicer_ocp(n_links=2, two=False, constraints=True, name=None, **kw):
+    """:func:`servicer_system` built, with a tracking cost and (``constraints``) a speed limit on
+    the base, a joint limit and a keep-out disc for the arm's tip (collision avoidance)."""
+    s = servicer_system(n_links, two=two, name=name, **kw)
+    m = s.build()
+    ocp = m.ocp
+    nq = len(m.q)
+    target = [0.0] * (2 * nq)
+    names = [str(q) for q in m.q]
+    target[names.index("s1b_x")] = 1.0
+    target[names.index("s1b_y")] = 0.5
+    target[names.index("s1b_th")] = 0.2
+    Q = [10.0 if n.startswith(("s1b", "s2b", "tgt")) else 1.0 for n in names] + [50.0] * nq
+    R = [1e-2 if "thr" in str(u) else 1e-1 for u in m.u]
+    m.tracking_cost(x_target=target, Q=Q, R=R, g1=1e-2, r_dummy=[1e-3] * len(m.u))
+    if constraints:
+        vx, vy = m.qd[names.index("s1b_x")], m.qd[names.index("s1b_y")]
+        vmax = ocp.param("v_max", 0.08, units="m/s")
+        ocp.inequality(vx**2 + vy**2 <= vmax**2, name="speed")
+        if n_links:
+            qmax = ocp.param("q_max", 1.2, units="rad")
+            q1 = m.q[names.index("s1l1_q")]
+            ocp.inequality(q1**2 <= qmax**2, name="joint")
+            tip = m.position(f"s1l{n_links}", (1.0 - 0.1 * (n_links - 1), 0.0))
+            ox = ocp.param("obs_x", 3.2, units="m")
+            oy = ocp.param("obs_y", 0.9, units="m")
+            rr = ocp.param("obs_r", 0.4, units="m")
+            ocp.inequality((tip[0] - ox) ** 2 + (tip[1] - oy) ** 2 >= rr**2, name="keepout")
+    ocp.validate()
+    return m

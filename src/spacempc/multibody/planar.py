@@ -212,8 +212,8 @@ class MultibodyModel:
     ----------
     ocp : OCP
         States ``x = (q, q')``, inputs (one per actuator, boxes declared), parameters, implicit
-        dynamics ``H(q) q'' = Q - C`` (:attr:`OCP.mass_matrix`, :attr:`OCP.forcing`). No cost:
-        set ``ocp.stage_cost`` (e.g. :meth:`tracking_cost`).
+        dynamics ``H(q) q'' = Q - C`` (:attr:`OCP.mass_matrix`, :attr:`OCP.forcing`). Its stage
+        cost is ``sum u^2 / 2`` until you set one (e.g. :meth:`tracking_cost`).
     q, qd : list of sympy.Symbol
         Generalised coordinates and their rates (states).
     u, v : list of sympy.Symbol
@@ -238,6 +238,22 @@ class MultibodyModel:
     energy: sp.Expr
     momentum: tuple
     mass_centres: dict
+    _frames: dict = field(default_factory=dict, repr=False)
+
+    def position(self, body: str, at_m=(0.0, 0.0)) -> sp.Matrix:
+        """``(X, Y)`` (m, in ``N``) of the point ``at_m`` (body frame, m) of ``body`` (its name),
+        as expressions of the states and parameters (for costs and inequalities)."""
+        if body not in self._frames:
+            raise ValueError(f"position: no body {body!r} (bodies: {', '.join(self._frames)})")
+        org, phi = self._frames[body]
+        r = org + _PVec.local(phi, at_m[0], at_m[1])
+        return sp.Matrix([r.comp(0), r.comp(1)])
+
+    def angle(self, body: str) -> sp.Expr:
+        """Absolute angle of ``body`` (rad) as an expression of the states and parameters."""
+        if body not in self._frames:
+            raise ValueError(f"angle: no body {body!r} (bodies: {', '.join(self._frames)})")
+        return self._frames[body][1]
 
     def numeric(self, expr):
         """``fun(x, p)`` evaluating ``expr`` (of states and parameters) with NumPy (lambdify)."""
@@ -611,6 +627,7 @@ class PlanarSystem:
         ocp.dynamics = list(qd) + list(acc)
         ocp.mass_matrix = H
         ocp.forcing = list(Qv - Cv)
-        ocp.stage_cost = sum(ui**2 for ui in us) / 2  # a placeholder until a cost is set
+        ocp.stage_cost = sum(ui**2 for ui in us) / 2  # a default: set your own (tracking_cost)
         ocp.validate()
-        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all)
+        frames = {b.name: (origins[b.name], phis[b.name]) for b in self.bodies}
+        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, frames)

@@ -1,0 +1,168 @@
+"""Implicit-dynamics kernels against independent numbers; every solver variant and IPOPT on a
+free-flying servicer with an arm; general inequalities: converged C/GMRES equals IPOPT."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import spacempc as smp
+from mb_models import servicer_ocp
+from spacempc.solver.ipopt import IpoptNMPC
+
+RNG = np.random.default_rng(3)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return servicer_ocp(2)
+
+
+@pytest.fixture(scope="module")
+def prob(model):
+    return smp.compile_ocp(model.ocp)
+
+
+def _independent(model):
+    """f, H by NumPy: lambdified M and r, ``numpy.linalg.solve`` (no generated code)."""
+    ocp = model.ocp
+    nq = len(model.q)
+    lmd = sp.symbols(f"l0:{ocp.nx}")
+    args = [ocp.x, ocp.z, ocp.p]
+    Mf = sp.lambdify([ocp.x, ocp.p], ocp.mass_matrix, "numpy")
+    rf = sp.lambdify(args, list(ocp.forcing), "numpy")
+    G = ocp.full_stage_cost() + sum(m * c for m, c in zip(ocp.mu, ocp.constraint_exprs()))
+    Gf = sp.lambdify(args, G, "numpy")
+
+    def f(x, z, p):
+        a = np.linalg.solve(np.asarray(Mf(x, p), float), np.asarray(rf(x, z, p), float))
+        return np.concatenate([x[nq:], a])
+
+    def H(x, z, lm, p):
+        return Gf(x, z, p) + lm @ f(x, z, p)
+
+    return f, H, lmd
+
+
+def _point(ocp):
+    x = RNG.normal(size=ocp.nx) * 0.5
+    z = RNG.normal(size=ocp.nuc)
+    lm = RNG.normal(size=ocp.nx)
+    return x, z, lm
+
+
+def test_implicit_kernels_against_numpy_and_central_differences(model, prob):
+    ocp = model.ocp
+    f_np, H_np, _ = _independent(model)
+    p = prob.p_default
+    e = 1e-6
+    for _ in range(3):
+        x, z, lm = _point(ocp)
+        out = np.zeros(ocp.nx)
+        prob.f(0.0, x, z, p, out)
+        np.testing.assert_allclose(out, f_np(x, z, p), rtol=1e-11, atol=1e-11)
+        hx, hu = np.zeros(ocp.nx), np.zeros(ocp.nuc)
+        prob.hxhu(0.0, x, z, lm, p, hx, hu)
+        I_x, I_z = np.eye(ocp.nx), np.eye(ocp.nuc)
+        hx_cd = [(H_np(x + e * d, z, lm, p) - H_np(x - e * d, z, lm, p)) / (2 * e) for d in I_x]
+        hu_cd = [(H_np(x, z + e * d, lm, p) - H_np(x, z - e * d, lm, p)) / (2 * e) for d in I_z]
+        np.testing.assert_allclose(hx, hx_cd, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(hu, hu_cd, rtol=1e-6, atol=1e-6)
+        # directional (second-order) kernels against central differences of the first-order ones
+        dx, dz, dl = RNG.normal(size=ocp.nx), RNG.normal(size=ocp.nuc), RNG.normal(size=ocp.nx)
+        fd = np.zeros(ocp.nx)
+        prob.f_dir(0.0, x, z, p, 0.0, dx, dz, fd)
+        fp, fm = np.zeros(ocp.nx), np.zeros(ocp.nx)
+        prob.f(0.0, x + e * dx, z + e * dz, p, fp)
+        prob.f(0.0, x - e * dx, z - e * dz, p, fm)
+        np.testing.assert_allclose(fd, (fp - fm) / (2 * e), rtol=1e-6, atol=1e-7)
+        hxd, hud = np.zeros(ocp.nx), np.zeros(ocp.nuc)
+        prob.hxhu_dir(0.0, x, z, lm, p, 0.0, dx, dz, dl, hxd, hud)
+        hxp, hup, hxm, hum = np.zeros(ocp.nx), np.zeros(ocp.nuc), np.zeros(ocp.nx), np.zeros(ocp.nuc)
+        prob.hxhu(0.0, x + e * dx, z + e * dz, lm + e * dl, p, hxp, hup)
+        prob.hxhu(0.0, x - e * dx, z - e * dz, lm - e * dl, p, hxm, hum)
+        np.testing.assert_allclose(hxd, (hxp - hxm) / (2 * e), rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(hud, (hup - hum) / (2 * e), rtol=1e-6, atol=1e-6)
+        # the Jacobian kernels are the directional ones on unit vectors
+        J = np.zeros((ocp.nuc, ocp.nuc))
+        prob.huu(0.0, x, z, lm, p, J)
+        np.testing.assert_allclose(J @ dz, _hu_dir(prob, x, z, lm, p, dz), rtol=1e-12, atol=1e-10)
+        g = np.zeros(ocp.ng)
+        prob.g_ineq(0.0, x, z, p, g)
+        assert g.shape == (3,) and np.all(np.isfinite(g))
+
+
+def _hu_dir(prob, x, z, lm, p, dz):
+    hx, hu = np.zeros(prob.nx), np.zeros(prob.nuc)
+    prob.hxhu_dir(0.0, x, z, lm, p, 0.0, np.zeros(prob.nx), dz, np.zeros(prob.nx), hx, hu)
+    return hu
+
+
+X0 = None
+
+
+def _x0(model):
+    return np.zeros(model.ocp.nx)
+
+
+def test_inequalities_converged_cgmres_equals_ipopt(model, prob):
+    """Fixed horizon, same (t, x): Newton-GMRES to 1e-10 and IPOPT to 1e-12 give the same
+    stages (inputs, dummies and multipliers), with the speed limit and the keep-out active."""
+    ocp = model.ocp
+    settings = smp.SolverSettings(dt=0.01, N=20, kmax=5)
+    hor = smp.Horizon(2.0, 0.0)
+    x0 = _x0(model)
+    names = ocp.state_names
+    x0[names.index("s1b_x_d")] = 0.07  # near the 0.08 m/s speed limit
+    cg = smp.CGMRES(prob, hor, settings)
+    cg.init(0.0, x0)
+    res = cg.solve(0.0, x0, tol=1e-10, maxiter=100)
+    assert res < 1e-8
+    ip = IpoptNMPC(prob, hor, settings, ipopt_options={"tol": 1e-12, "acceptable_tol": 1e-12})
+    ip.init(0.0, x0)
+    assert ip.residual(0.0, x0) < 1e-6
+    S_cg, S_ip = cg.stages, ip.stages
+    np.testing.assert_allclose(S_cg[:, : ocp.nu + ocp.nv], S_ip[:, : ocp.nu + ocp.nv], atol=1e-6)
+    np.testing.assert_allclose(S_cg[:, ocp.nu + ocp.nv:], S_ip[:, ocp.nu + ocp.nv:], atol=1e-6)
+    # the inequalities hold along the prediction, and the speed limit is (nearly) active
+    X = cg.predicted_states(0.0, x0)
+    g = np.zeros(ocp.ng)
+    worst = []
+    for i in range(settings.N):
+        prob.g_ineq(0.0, X[i], S_cg[i], prob.p_default, g)
+        worst.append(g.copy())
+    worst = np.array(worst)
+    assert worst.max() <= 1e-9
+    assert worst[:, 0].max() > -1e-3  # speed limit active (slack v ~ sqrt(-g) small)
+
+
+@pytest.mark.parametrize("shooting,derivatives", [
+    ("single", "fd"),
+    pytest.param("single", "exact", marks=pytest.mark.slow),
+    pytest.param("multiple", "fd", marks=pytest.mark.slow),
+    pytest.param("multiple", "exact", marks=pytest.mark.slow)])
+def test_every_variant_tracks_on_the_servicer(model, prob, shooting, derivatives):
+    from spacempc.sim.actuators import Ideal
+    from spacempc.sim.plant import RK4Plant
+    from spacempc.sim.simulate import simulate
+
+    settings = smp.SolverSettings(dt=0.01, N=50, kmax=5, shooting=shooting, derivatives=derivatives)
+    ctrl = smp.CGMRES(prob, smp.Horizon(2.0, 1.0), settings)
+    res = simulate(ctrl, RK4Plant(prob), Ideal(), _x0(model), 3.0)
+    assert all(s == "ok" for s in res.status)
+    assert np.nanmax(res.residual[50:]) < 1.0
+    names = model.ocp.state_names
+    assert res.x_final[names.index("s1b_x")] > 0.05  # it moved toward the 1 m target
+    # the speed limit holds (up to the continuation's tracking error)
+    v2 = res.x[:, names.index("s1b_x_d")] ** 2 + res.x[:, names.index("s1b_y_d")] ** 2
+    assert np.sqrt(v2.max()) < 0.08 * 1.05
+
+
+def test_ipopt_closed_loop_on_the_servicer(model, prob):
+    from spacempc.sim.actuators import Ideal
+    from spacempc.sim.plant import RK4Plant
+    from spacempc.sim.simulate import simulate
+
+    settings = smp.SolverSettings(dt=0.01, N=20, kmax=5)
+    ctrl = IpoptNMPC(prob, smp.Horizon(2.0, 1.0), settings)
+    res = simulate(ctrl, RK4Plant(prob), Ideal(), _x0(model), 0.5)
+    assert all(s == "ok" for s in res.status)
