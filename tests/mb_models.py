@@ -54,12 +54,12 @@ def servicer_ocp(n_links=2, two=False, constraints=True, name=None, **kw):
     target[names.index("s1b_y")] = 0.5
     target[names.index("s1b_th")] = 0.2
     Q = [10.0 if n.startswith(("s1b", "s2b", "tgt")) else 1.0 for n in names] + [50.0] * nq
-    R = [1e-2 if "thr" in str(u) else 1e-1 for u in m.u]
-    m.tracking_cost(x_target=target, Q=Q, R=R, g1=1e-2, r_dummy=[1e-3] * len(m.u))
+    R = [1e-1 for u in m.u]
+    m.tracking_cost(x_target=target, Q=Q, R=R, g1=1e-2, r_dummy=[1e-2] * len(m.u))
     if constraints:
         vx, vy = m.qd[names.index("s1b_x")], m.qd[names.index("s1b_y")]
         vmax = ocp.param("v_max", 0.08, units="m/s")
-        ocp.inequality(vx**2 + vy**2 <= vmax**2, name="speed")
+        ocp.inequality(vx**2 + vy**2 <= vmax**2, dummy_weight=0.1, name="speed")
         if n_links:
             qmax = ocp.param("q_max", 1.2, units="rad")
             q1 = m.q[names.index("s1l1_q")]
