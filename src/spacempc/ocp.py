@@ -272,7 +272,7 @@ class OCP:
             g = sp.sympify(expr.lhs) - sp.sympify(expr.rhs)
         elif isinstance(expr, (sp.GreaterThan, sp.StrictGreaterThan)):
             g = sp.sympify(expr.rhs) - sp.sympify(expr.lhs)
-        elif isinstance(expr, sp.Relational):
+        elif isinstance(expr, sp.core.relational.Relational):
             raise ValueError(f"inequality: expected <=, <, >= or >, got {type(expr).__name__} in {expr}")
         else:
             try:

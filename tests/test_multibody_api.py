@@ -1,0 +1,128 @@
+"""Declarations and bad input of the implicit-dynamics, inequality and multibody APIs (no compile)."""
+
+import math
+
+import pytest
+import sympy as sp
+
+import spacempc as smp
+from spacempc.multibody import PlanarSystem
+
+
+def _implicit_ocp():
+    ocp = smp.OCP("imp")
+    q, qd = ocp.states("q qd", units="rad rad/s")
+    (tau,) = ocp.inputs("tau", units="N*m")
+    (a,) = ocp.accelerations("qdd")
+    ocp.dynamics = [qd, a]
+    return ocp, q, qd, tau, a
+
+
+def test_implicit_validation_names_the_culprit():
+    ocp, q, qd, tau, a = _implicit_ocp()
+    with pytest.raises(ValueError, match="no mass_matrix"):
+        ocp.validate()
+    ocp.mass_matrix = sp.Matrix([[1 + tau**2]])
+    ocp.forcing = [tau]
+    with pytest.raises(ValueError, match=r"mass_matrix\[0, 0\] uses undeclared or disallowed symbols: tau"):
+        ocp.validate()
+    ocp.mass_matrix = sp.Matrix([[1, q], [0, 1]])
+    with pytest.raises(ValueError, match="shape"):
+        ocp.validate()
+    ocp.mass_matrix = sp.Matrix([[2 + sp.cos(q)]])
+    ocp.forcing = [tau, tau]
+    with pytest.raises(ValueError, match="forcing has 2 entries"):
+        ocp.validate()
+    ocp.forcing = [tau]
+    ocp.stage_cost = a**2
+    with pytest.raises(ValueError, match="stage_cost uses undeclared or disallowed symbols: qdd"):
+        ocp.validate()
+    ocp.stage_cost = q**2
+    ocp.validate()
+    assert ocp.is_implicit
+
+
+def test_asymmetric_mass_matrix_rejected():
+    ocp = smp.OCP("asym")
+    q1, q2, w1, w2 = ocp.states("q1 q2 w1 w2")
+    (u,) = ocp.inputs("u")
+    a1, a2 = ocp.accelerations("a1 a2")
+    ocp.dynamics = [w1, w2, a1, a2]
+    ocp.mass_matrix = sp.Matrix([[2, sp.cos(q1)], [sp.sin(q1), 2]])
+    ocp.forcing = [u, 0]
+    with pytest.raises(ValueError, match="not symmetric"):
+        ocp.validate()
+
+
+def test_inequality_forms_and_errors():
+    ocp = smp.OCP("ineq")
+    x1, x2 = ocp.states("x1 x2")
+    (u,) = ocp.inputs("u")
+    v1 = ocp.inequality(x1 <= 2.0)
+    v2 = ocp.inequality(x2 >= -1.0, name="vmin")
+    v3 = ocp.inequality(u**2 - 4)
+    assert [g.g for g in ocp.inequalities] == [x1 - 2.0, -1.0 - x2, u**2 - 4]
+    assert ocp.v == [v1, v2, v3] and ocp.nv == 3 and ocp.nc == 3 and ocp.ng == 3
+    assert [m.name for m in ocp.mu] == ["mu_g1", "mu_vmin", "mu_g3"]
+    with pytest.raises(ValueError, match="dummy_weight must be finite and > 0"):
+        ocp.inequality(x1 <= 1, dummy_weight=0.0)
+    with pytest.raises(ValueError, match="always True"):
+        ocp.inequality(sp.true)
+    y = sp.Symbol("y", real=True)
+    with pytest.raises(ValueError, match="not states, inputs or parameters: y"):
+        ocp.inequality(y <= 1)
+    with pytest.raises(ValueError, match="expected <=, <, >= or >"):
+        ocp.inequality(sp.Eq(x1, 1))
+
+
+def test_explicit_problem_hash_unchanged_by_the_new_features():
+    from spacempc.models import flexible_chain, rigid_body
+
+    # digests of the 1-D models before issue 11 (their compiled packages keep these names)
+    assert rigid_body().hash() == "856f69b29810a9df2c25"
+    assert flexible_chain().hash() == "fc9db2f117d1cef70814"
+
+
+def test_planar_system_bad_input():
+    s = PlanarSystem("bad")
+    with pytest.raises(ValueError, match="mass_kg: expected a value > 0"):
+        s.free_body("b", -1.0, 1.0)
+    b = s.free_body("b", 10.0, 1.0)
+    with pytest.raises(ValueError, match="already used"):
+        s.free_body("b", 10.0, 1.0)
+    with pytest.raises(ValueError, match="dofs must be distinct names"):
+        s.free_body("c", 10.0, 1.0, dofs="x z")
+    with pytest.raises(ValueError, match="parent: expected a body of this system"):
+        s.link("l", "b", (0, 0), 1.0, 1.0)
+    with pytest.raises(ValueError, match="f_max_N: expected a value > 0"):
+        s.thruster(b, (0, 0), 0.0, 0.0)
+    with pytest.raises(TypeError, match="at_m: expected two numbers"):
+        s.thruster(b, 1.0, 0.0, 1.0)
+    with pytest.raises(ValueError, match="no actuators declared"):
+        s.build()
+    with pytest.raises(ValueError, match="mean_motion_rad_s: given without orbit=True"):
+        PlanarSystem("o", mean_motion_rad_s=1e-3)
+    c = s.free_body("c", 10.0, 1.0)
+    with pytest.raises(ValueError, match="need 3 values"):
+        s.grasp(b, (0, 0), c, (0, 0), (1.0, 1.0), (1.0, 1.0, 1.0))
+
+
+def test_planar_system_structure_and_parameters():
+    s = PlanarSystem("st", orbit=True, mean_motion_rad_s=1.13e-3)
+    base = s.free_body("base", 100.0, 10.0)
+    l1 = s.link("l1", base, (0.5, 0.0), 1.0, 4.0, motor_max_Nm=5.0, stiffness_Nm_per_rad=2.0)
+    s.reaction_wheel(base, 0.2, inertia_kgm2=0.05)
+    s.thruster(base, (-0.5, 0.0), math.pi / 2, 10.0)
+    m = s.build()
+    ocp = m.ocp
+    assert [str(q) for q in m.q] == ["base_x", "base_y", "base_th", "l1_q", "base_rw1_q"]
+    assert ocp.input_names == ["l1_tau", "base_rw1_tau", "base_thr1"]
+    assert list(ocp.input_lower) == [-5.0, -0.2, 0.0] and list(ocp.input_upper) == [5.0, 0.2, 10.0]
+    p = dict(zip(ocp.param_names, ocp.param_defaults))
+    assert p["n"] == 1.13e-3 and p["l1_m"] == 4.0 and p["l1_I"] == pytest.approx(4.0 / 12)
+    assert p["l1_k"] == 2.0 and p["base_thr1_dir"] == pytest.approx(math.pi / 2)
+    # the mass matrix is symmetric and positive definite at a random state
+    import numpy as np
+
+    H = np.asarray(m.numeric(m.H)(np.full(ocp.nx, 0.3), ocp.param_defaults), float)
+    assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() > 0
