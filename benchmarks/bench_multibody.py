@@ -60,7 +60,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=3.0, help="closed loop of C/GMRES, s")
     ap.add_argument("--ipopt-duration", type=float, default=0.5, help="closed loop of IPOPT, s")
     ap.add_argument("--no-first-run", action="store_true")
-    ap.add_argument("--out", type=Path, default=None, help="write multibody.md there")
+    ap.add_argument("--out", type=Path, default=None, help="write the table there")
+    ap.add_argument("--name", default="multibody.md", help="file name of the table in --out")
     args = ap.parse_args(argv)
 
     import spacempc as smp
@@ -71,11 +72,15 @@ def main(argv=None) -> int:
     for key in args.systems:
         n_links, two = SYSTEMS[key]
         fr = float("nan") if args.no_first_run else first_run(key)
+        tic = time.perf_counter()
         m = servicer_ocp(n_links, two=two)
         prob = smp.compile_ocp(m.ocp)
         hor = smp.Horizon(2.0, 1.0)
+        smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5)).init(0.0, np.zeros(prob.nx))
+        in_process_s = time.perf_counter() - tic
         row = {"system": key, "nq": len(m.q), "nx": m.ocp.nx, "nu": m.ocp.nu, "ng": m.ocp.ng,
-               "nuc": m.ocp.nuc, "first_run_s": fr}
+               "nuc": m.ocp.nuc, "first_run_s": fr,
+               "in_process_s": in_process_s, "derive_s": prob.derive_s}
         for variant in ("fd", "exact"):
             c = smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5, derivatives=variant))
             res = closed_loop(c, prob, args.duration)
@@ -118,17 +123,21 @@ def main(argv=None) -> int:
         "arm tip outside a 0.4 m disc",
         "- first run: a fresh subprocess with an empty kernel cache: import, build the model, derive, "
         "generate, numba-compile, init (zero-horizon Newton, warm-up) and one update",
+        "- in-process start: build + compile_ocp + CGMRES init in this process (with an empty cache for "
+        "this code version: derivation (derive s) + numba compilation; with `--no-first-run` the only "
+        "first-run figure)",
         "- g_max: the largest inequality value g (<= 0 wanted) along the closed loop (max violation)",
         "",
-        "| system | nq | nx | nu | ng | first run s | C/GMRES fd median us (p90) | exact median us (p90) | "
+        "| system | nq | nx | nu | ng | first run s | in-process start s (derive s) | C/GMRES fd median us (p90) | exact median us (p90) | "
         "IPOPT median us | speed-up (fd) | max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {"1": "servicer, 1 link", "2": "servicer, 2 links", "3": "servicer, 3 links",
              "2x2": "2 servicers (2 links) + body"}
     for r in rows:
         lines.append(
             f"| {names[r['system']]} | {r['nq']} | {r['nx']} | {r['nu']} | {r['ng']} | {r['first_run_s']:.1f} | "
+            f"{r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
             f"{r['cg_fd_us']:.0f} ({r['cg_fd_p90_us']:.0f}) | {r['cg_exact_us']:.0f} ({r['cg_exact_p90_us']:.0f}) | "
             f"{r['ipopt_us']:.0f} | {r['speedup_fd']:.0f}x | {r['cg_fd_res']:.1e} / {r['cg_exact_res']:.1e} | "
             f"{r['cg_fd_gmax']:.1e} / {r['cg_exact_gmax']:.1e} |")
@@ -136,7 +145,7 @@ def main(argv=None) -> int:
     print(text)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "multibody.md").write_text(text)
+        (args.out / args.name).write_text(text)
     return 0
 
 
