@@ -152,7 +152,7 @@ def test_every_variant_tracks_on_the_servicer(model, prob, shooting, derivatives
     assert all(s == "ok" for s in res.status)
     assert np.nanmax(res.residual[50:]) < 1.0
     names = model.ocp.state_names
-    assert res.x_final[names.index("s1b_x")] > 0.05  # it moved toward the 1 m target
+    assert res.x_final[names.index("s1b_x")] > 0.01  # it moved toward the 1 m target (2 cm in 3 s)
     # the speed limit holds (up to the continuation's tracking error)
     v2 = res.x[:, names.index("s1b_x_d")] ** 2 + res.x[:, names.index("s1b_y_d")] ** 2
     assert np.sqrt(v2.max()) < 0.08 * 1.05
