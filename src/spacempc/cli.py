@@ -6,7 +6,9 @@ is a function decorated with :func:`command`.
 
 Exit status: 0 success, 2 user mistake (bad scenario, bad ``--set``, missing file, unusable
 ``--out``, bad arguments; one line ``spacempc: error: ...`` on stderr, never a traceback),
-130 interrupted. Set ``SPACEMPC_DEBUG=1`` to get the traceback of a user error too.
+3 the infrastructure failed (a campaign's worker process died or its Dask scheduler was lost:
+one line saying how many runs remain; rerunning the same command finishes them), 130
+interrupted. Set ``SPACEMPC_DEBUG=1`` to get the traceback of a user error too.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from spacempc.sim import metrics as mx
 PROG = "spacempc"
 EXIT_OK = 0
 EXIT_USAGE = 2
+EXIT_INFRASTRUCTURE = 3
 EXIT_INTERRUPTED = 130
 
 
@@ -337,6 +340,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         except OSError:  # pragma: no cover
             pass
         return EXIT_OK
+    except Exception as e:
+        from spacempc.studies.campaign import InfrastructureError
+
+        if not isinstance(e, InfrastructureError):
+            raise
+        if debug:
+            traceback.print_exc()
+        _error(str(e))
+        return EXIT_INFRASTRUCTURE
 
 
 if __name__ == "__main__":  # pragma: no cover

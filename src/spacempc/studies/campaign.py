@@ -73,7 +73,7 @@ from spacempc.studies.campaign_spec import (DISTRIBUTIONS, CampaignError, Campai
                                             Dispersion, _err, list_builtin, load_spec, loads_spec,
                                             scenario_with)
 
-__all__ = ["CampaignError", "CampaignSpec", "Dispersion", "Criteria", "load_spec", "loads_spec",
+__all__ = ["CampaignError", "InfrastructureError", "check_scheduler_address", "CampaignSpec", "Dispersion", "Criteria", "load_spec", "loads_spec",
            "list_builtin", "run_campaign", "run_one", "finalize", "summarize", "plot_campaign",
            "METRIC_COLUMNS", "DISTRIBUTIONS", "scenario_with"]
 
@@ -193,6 +193,13 @@ def _read_rows(runs_dir: Path) -> dict[int, dict]:
     return rows
 
 
+def _infrastructure_row(row: Mapping) -> bool:
+    """A row that an earlier version stored for a dead worker or a lost scheduler: not a run's
+    result, so a plain rerun does it again."""
+    err = str(row.get("error") or "")
+    return row.get("status") == "error" and err.startswith(("worker process died", "dask task failed"))
+
+
 def _commit(runs_dir: Path, row: dict) -> None:
     write_json(_run_file(runs_dir, row["run_id"]), row, indent=None, sort_keys=True)
 
@@ -200,11 +207,40 @@ def _commit(runs_dir: Path, row: dict) -> None:
 # ----------------------------------------------------------------------------------------------
 # Execution back-ends
 # ----------------------------------------------------------------------------------------------
+#
+# A run never raises (run_one records its own failure), so an exception out of a future is the
+# infrastructure's: a killed worker, a lost scheduler. Such runs are not stored; the back-ends
+# return how many were lost and why, and run_campaign raises InfrastructureError (a plain rerun
+# does them).
+
+
+class InfrastructureError(RuntimeError):
+    """The workers or the scheduler failed (not a run): the runs lost are not recorded, and a
+    plain rerun of the same campaign into the same folder does them. ``str(err)`` is one line."""
 
 
 def _execute_serial(payloads, on_row):
     for p in payloads:
         on_row(_run_task(p))
+    return 0, ""
+
+
+def _watch_parent(pid: int, period_s: float = 0.5) -> None:
+    """Pool-worker initializer: exit as soon as the campaign process ``pid`` is gone (a SIGKILL
+    on it must not leave the workers behind, blocked on their queue forever)."""
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(period_s)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # pragma: no cover - the pid was reused by another user
+                os._exit(1)
+
+    threading.Thread(target=watch, name="spacempc-parent-watch", daemon=True).start()
 
 
 def _execute_processes(payloads, on_row, workers: int):
@@ -221,70 +257,126 @@ def _execute_processes(payloads, on_row, workers: int):
     else:
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["spacempc.studies.campaign"])
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    got_one = False
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_watch_parent,
+                               initargs=(os.getpid(),))
+    got_one, lost = False, 0
     try:
         futures = {pool.submit(_run_task, p): p for p in payloads}
         for fut in as_completed(futures):
             try:
                 row = fut.result()
                 got_one = True
-            except BrokenProcessPool as e:  # a worker died (killed, out of memory, segfault)
-                if not got_one:  # before any run finished: the set-up is broken, not a run
-                    raise _err("the worker processes died before finishing any run (running from a "
-                               "script? put the call under `if __name__ == \"__main__\":`; or use "
-                               "workers=1)", key="--workers") from None
-                _, _, run_id, seed, _ = futures[fut]
-                row = {"run_id": run_id, "seed": seed, "status": "error",
-                       "error": f"worker process died: {e}", "overrides": json.dumps(_strings(futures[fut][1])),
-                       "wall_s": None, **{k: None for k in METRIC_COLUMNS}}
+            except BrokenProcessPool:  # a worker died (killed, out of memory, segfault)
+                lost += 1
+                continue
+            finally:
+                del futures[fut]
             on_row(row)
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+    if lost and not got_one:
+        return lost, ("the worker processes died before finishing any run (killed or out of memory? "
+                      "running from a script? put the call under `if __name__ == \"__main__\":`; "
+                      "or use workers=1)")
+    return lost, "a worker process died (killed, out of memory or crashed)"
 
 
-def _execute_dask(payloads, on_row, scheduler):
+#: Scheduler addresses accepted by --scheduler: [protocol://]host:port.
+_ADDRESS_RE = __import__("re").compile(
+    r"(?:(tcp|tls|ucx|ws|wss|inproc)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?)"
+    r":([0-9]{1,5})")
+
+#: Seconds to wait for the Dask scheduler before giving up.
+CONNECT_TIMEOUT_S = 10.0
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it reads ``[tcp|tls|ucx|ws|wss]://host:port`` (or ``host:port``), else a
+    one-line :class:`CampaignError` naming ``--scheduler`` (before anything connects)."""
+    if not isinstance(address, str):
+        raise _err(f"expected an address like tcp://127.0.0.1:8786, got {address!r}", key="--scheduler")
+    m = _ADDRESS_RE.fullmatch(address.strip())
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise _err(f"expected an address like tcp://127.0.0.1:8786 (protocol tcp, tls, ucx, ws or wss; "
+                   f"a host; a port 1..65535), got {address!r}", key="--scheduler")
+    return address.strip()
+
+
+@contextlib.contextmanager
+def _quiet_distributed():
+    """distributed logs a traceback for each lost connection; the campaign says it in one line."""
+    names = ("distributed", "tornado", "asyncio")
+    levels = {n: logging.getLogger(n).level for n in names}
     try:
-        from distributed import Client, as_completed
+        for n in names:
+            logging.getLogger(n).setLevel(logging.CRITICAL + 1)
+        yield
+    finally:
+        for n, lv in levels.items():
+            logging.getLogger(n).setLevel(lv)
+
+
+def _connect(scheduler):
+    """A distributed Client for ``scheduler`` (an address, checked, or a Client), and whether we own it."""
+    try:
+        from distributed import Client
     except ImportError:  # pragma: no cover - an optional dependency
         raise _err("running on a Dask scheduler needs dask[distributed]: pip install 'spacempc[dask]'",
                    key="--scheduler") from None
-    own = not isinstance(scheduler, Client)
-    if own:
-        try:
-            client = Client(scheduler, timeout=30, set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as e:
-            raise _err(f"cannot connect to the Dask scheduler {scheduler!r}: {' '.join(str(e).split())}",
-                       key="--scheduler") from None
-    else:
-        client = scheduler
-    futures = []
+    if isinstance(scheduler, Client):
+        return scheduler, False
+    address = check_scheduler_address(scheduler)
     try:
-        stamp = f"{os.getpid()}-{time.time_ns()}"
-        by_key = {}
-        for p in payloads:
-            fut = client.submit(_run_task, p, pure=False, key=f"spacempc-run-{p[2]}-{stamp}")
-            futures.append(fut)
-            by_key[fut.key] = p
-        for fut in as_completed(futures, loop=client.loop):
-            try:
-                row = fut.result()
-            except Exception as e:  # the worker died or the task was lost
-                _, ovr, run_id, seed, _ = by_key[fut.key]
-                row = {"run_id": run_id, "seed": seed, "status": "error",
-                       "error": f"dask task failed: {type(e).__name__}: {e}", "overrides": json.dumps(_strings(ovr)),
-                       "wall_s": None, **{k: None for k in METRIC_COLUMNS}}
-            on_row(row)
-    except BaseException:
-        with contextlib.suppress(Exception):
-            client.cancel(futures)
-        raise
-    finally:
-        if own:
+        with _quiet_distributed():
+            client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        raise _err(f"cannot connect to the Dask scheduler {address!r} within {CONNECT_TIMEOUT_S:g} s: "
+                   f"{' '.join(str(e).split())[:300]}", key="--scheduler") from None
+    return client, True
+
+
+def _execute_dask(payloads, on_row, client):
+    from distributed import as_completed
+
+    stamp = f"{os.getpid()}-{time.time_ns()}"
+    pending = {}
+    lost, why = 0, ""
+    with _quiet_distributed():
+        try:
+            for p in payloads:
+                fut = client.submit(_run_task, p, pure=False, key=f"spacempc-run-{p[2]}-{stamp}")
+                pending[fut.key] = fut
+            # results as they complete; each future is released at once, so a lost worker never
+            # makes the scheduler recompute a run that is already committed here
+            for fut in as_completed(list(pending.values()), loop=client.loop):
+                try:
+                    row = fut.result()
+                except Exception as e:  # the task was lost: worker killed too often, scheduler gone
+                    lost += 1
+                    why = why or _dask_reason(e)
+                    continue
+                finally:
+                    pending.pop(fut.key, None)
+                    with contextlib.suppress(Exception):
+                        fut.release()
+                    del fut
+                on_row(row)
+        except BaseException:
             with contextlib.suppress(Exception):
-                client.close()
+                client.cancel(list(pending.values()))
+            raise
+    return lost, why
+
+
+def _dask_reason(e: BaseException) -> str:
+    text = " ".join(f"{type(e).__name__} {e}".split())
+    if "scheduler-connection-lost" in text or "CommClosed" in text or "connection" in text.lower():
+        return "the connection to the Dask scheduler was lost"
+    if "KilledWorker" in text:
+        return "Dask workers died while running a task (KilledWorker)"
+    return f"a Dask task was lost ({text[:200]})"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -336,10 +428,21 @@ def run_campaign(spec: CampaignSpec | str | os.PathLike, out_dir: str | os.PathL
         workers = max(1, os.cpu_count() or 1)
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise _err(f"expected an integer number of worker processes >= 1, got {workers!r}", key="--workers")
+    client, own = (_connect(scheduler) if scheduler is not None else (None, False))  # before --out
+    try:
+        return _run(spec, out_dir, n, workers, client, progress, figures, retry_failed, on_row)
+    finally:
+        if own:
+            with contextlib.suppress(Exception), _quiet_distributed():
+                client.close(timeout=2)
+
+
+def _run(spec, out_dir, n, workers, client, progress, figures, retry_failed, on_row) -> dict:
     out = _prepare_out(Path(out_dir), spec)
     runs_dir = out / "runs"
     done = _read_rows(runs_dir)
-    skip = {i for i, r in done.items() if i < n and (r.get("status") == "done" or not retry_failed)}
+    skip = {i for i, r in done.items()
+            if i < n and (r.get("status") == "done" or not (retry_failed or _infrastructure_row(r)))}
     todo = [i for i in range(n) if i not in skip]
     payloads = [(spec.base, spec.run_values(i), i, spec.run_seed(i), spec.scenario_ref) for i in todo]
     log.debug("campaign %s: %d runs to do, %d already done", spec.name, len(todo), n - len(todo))
@@ -347,23 +450,37 @@ def run_campaign(spec: CampaignSpec | str | os.PathLike, out_dir: str | os.PathL
     tic = time.perf_counter()
     bar = progress_bar(desc=spec.name, total=n, unit="run", enabled=None if progress else False)
     bar.update(n - len(todo))
+    committed = [0]
 
     def commit(row):
         _commit(runs_dir, row)
+        committed[0] += 1
         bar.update(1)
         if on_row is not None:
             on_row(row)
 
+    lost, why = 0, ""
     try:
         if todo:
-            if scheduler is not None:
-                _execute_dask(payloads, commit, scheduler)
+            if client is not None:
+                lost, why = _execute_dask(payloads, commit, client)
             elif workers == 1 or len(todo) == 1:
-                _execute_serial(payloads, commit)
+                lost, why = _execute_serial(payloads, commit)
             else:
-                _execute_processes(payloads, commit, min(workers, len(todo)))
+                lost, why = _execute_processes(payloads, commit, min(workers, len(todo)))
+    except OSError as e:  # a full disk, a folder gone: the rows committed so far stay valid
+        if isinstance(e, OutputError):
+            raise
+        remaining = len(todo) - committed[0]
+        raise OutputError(f"--out {out}: cannot write: {e.strerror or e}; {remaining} of {n} runs remain "
+                          "(the rows written are kept): free space, then rerun the same command") from None
     finally:
         bar.close()
+    if lost:
+        remaining = len(todo) - committed[0]
+        raise InfrastructureError(
+            f"campaign {spec.name!r} stopped: {why}; {remaining} of {n} runs remain (not recorded; "
+            f"{n - remaining} are in {out}): rerun the same command to finish them")
     wall = time.perf_counter() - tic
     return finalize(spec, out, n, figures=figures, wall_s=wall, executed=len(todo))
 
