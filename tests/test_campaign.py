@@ -268,3 +268,72 @@ def test_numbers_are_finite_in_the_summary(tiny, tmp_path):
     text = (tmp_path / "c" / "summary.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert np.isfinite(json.loads(text)["percentiles"]["impulse_Ns"]["p50"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Issue 9: infrastructure, resources, addresses
+# ----------------------------------------------------------------------------------------------
+
+
+def test_dask_futures_are_released_as_runs_complete(tiny, tmp_path):
+    """A committed run holds no future on the cluster any more (a lost worker cannot make the
+    scheduler recompute it)."""
+    import distributed
+
+    held = []
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1",
+                                  protocol="tcp", dashboard_address=None) as cluster, \
+            distributed.Client(cluster, set_as_default=False) as client:
+        cp.run_campaign(tiny, tmp_path / "c", runs=4, scheduler=client, progress=False, figures=False,
+                        on_row=lambda row: held.append(len(client.futures)))
+    # the release is asynchronous (one event-loop round trip): allow one future of lag; keeping
+    # them all (the old behaviour) holds 4 at every row
+    assert len(held) == 4 and held[-1] <= 2 and held[-2] <= 3, held
+
+
+@pytest.mark.parametrize("address", ["foo", "http://127.0.0.1:8786", "", "tcp://127.0.0.1", "tcp://h:99999",
+                                     "127.0.0.1:8786 x"])
+def test_malformed_scheduler_address_is_refused_before_anything(tmp_path, capsys, address):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    import time as _t
+    tic = _t.monotonic()
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"),
+                   "--scheduler", address, "--no-progress"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "--scheduler" in err and "expected an address" in err, err
+    assert _t.monotonic() - tic < 5 and not (tmp_path / "c").exists()
+
+
+def test_unreachable_scheduler_creates_no_out(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"),
+                   "--scheduler", "tcp://127.0.0.1:1", "--no-progress"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "cannot connect" in err and not (tmp_path / "c").exists()
+
+
+def test_a_full_disk_is_one_line_exit_2_and_resumable(tiny, tmp_path, monkeypatch, capsys):
+    import errno
+
+    real = cp._commit
+    calls = []
+
+    def commit(runs_dir, row):
+        calls.append(row["run_id"])
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(runs_dir, row)
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    argv = ["campaign", str(spec), "--runs", "4", "--out", str(tmp_path / "c"), "--workers", "1",
+            "--no-progress", "--no-figures"]
+    monkeypatch.setattr(cp, "_commit", commit)
+    rc = cli.main(argv)
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "No space left on device" in err and "2 of 4 runs remain" in err, err
+    monkeypatch.setattr(cp, "_commit", real)
+    assert cli.main(argv) == 0
+    assert len(pd.read_parquet(tmp_path / "c" / "runs.parquet")) == 4

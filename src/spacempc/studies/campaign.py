@@ -306,16 +306,20 @@ def check_scheduler_address(address: str) -> str:
 
 @contextlib.contextmanager
 def _quiet_distributed():
-    """distributed logs a traceback for each lost connection; the campaign says it in one line."""
-    names = ("distributed", "tornado", "asyncio")
-    levels = {n: logging.getLogger(n).level for n in names}
+    """distributed logs a traceback for each lost connection (on its own loggers, some with their
+    own levels); the campaign says it in one line."""
+    prefixes = ("distributed", "tornado", "asyncio")
+    loggers = [logging.getLogger(n) for n in prefixes]
+    loggers += [logging.getLogger(n) for n in list(logging.root.manager.loggerDict)
+                if n.startswith(tuple(p + "." for p in prefixes))]
+    levels = [(lg, lg.level) for lg in loggers]
     try:
-        for n in names:
-            logging.getLogger(n).setLevel(logging.CRITICAL + 1)
+        for lg, _ in levels:
+            lg.setLevel(logging.CRITICAL + 1)
         yield
     finally:
-        for n, lv in levels.items():
-            logging.getLogger(n).setLevel(lv)
+        for lg, lv in levels:
+            lg.setLevel(lv)
 
 
 def _connect(scheduler):
@@ -428,13 +432,16 @@ def run_campaign(spec: CampaignSpec | str | os.PathLike, out_dir: str | os.PathL
         workers = max(1, os.cpu_count() or 1)
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise _err(f"expected an integer number of worker processes >= 1, got {workers!r}", key="--workers")
-    client, own = (_connect(scheduler) if scheduler is not None else (None, False))  # before --out
-    try:
-        return _run(spec, out_dir, n, workers, client, progress, figures, retry_failed, on_row)
-    finally:
-        if own:
-            with contextlib.suppress(Exception), _quiet_distributed():
-                client.close(timeout=2)
+    if scheduler is None:
+        return _run(spec, out_dir, n, workers, None, progress, figures, retry_failed, on_row)
+    client, own = _connect(scheduler)  # before --out is created
+    with _quiet_distributed():
+        try:
+            return _run(spec, out_dir, n, workers, client, progress, figures, retry_failed, on_row)
+        finally:
+            if own:
+                with contextlib.suppress(Exception):
+                    client.close(timeout=2)
 
 
 def _run(spec, out_dir, n, workers, client, progress, figures, retry_failed, on_row) -> dict:
