@@ -49,10 +49,72 @@ class Built:
         """Run the closed loop once and return the :class:`~spacempc.sim.result.Result`."""
         from spacempc.sim.simulate import simulate
 
+        check_memory(self.scenario, substeps=int(getattr(self.actuator, "substeps", 1) or 1))
+        every = self.scenario.simulation.record_every
         return simulate(
             self.controller, self.plant, self.actuator, self.x0.copy(), self.duration_s,
-            x_target=self.x_target.copy(), meta=self.meta,
+            x_target=self.x_target.copy(), meta=self.meta, record_every=every,
+            objective=self.task if every > 1 else None,
         )
+
+
+#: Bytes one recorded sample costs through the run and its saving (arrays of the result, the
+#: table and the CSV text written from it), per float of the sample: measured ~2.6x for a 30 s
+#: direct run (issue 9); 4x keeps a margin.
+_BYTES_PER_FLOAT = 8 * 4
+
+
+def memory_estimate(scenario: Scenario, substeps: int = 1) -> tuple[int, int]:
+    """``(recorded samples, bytes)`` a run of ``scenario`` needs (its result and its saving)."""
+    sim = scenario.simulation
+    n = int(round(sim.duration_s / sim.dt_s))
+    kept = -(-n // sim.record_every)
+    spec = scenario.spec
+    floats = 5 + spec.nx + spec.nu * (2 + substeps)  # t, x, u_mpc, u, u_profile, residual, its, time, status
+    buffer = min(n, 65536) if sim.record_every > 1 else 0
+    return kept, kept * floats * _BYTES_PER_FLOAT + buffer * floats * 8  # the buffer: arrays only
+
+
+def available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (bytes), or None where unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().available)
+    except Exception:  # pragma: no cover - no psutil and no /proc
+        return None
+
+
+def check_memory(scenario: Scenario, substeps: int = 1) -> int:
+    """Refuse (one-line :class:`ScenarioError`) a run whose :func:`memory_estimate` exceeds
+    ``simulation.memory_limit_MB`` (0: half the available memory). Returns the estimate (bytes)."""
+    from spacempc.config.errors import ScenarioError
+
+    sim = scenario.simulation
+    kept, need = memory_estimate(scenario, substeps)
+    if sim.memory_limit_MB > 0:
+        limit, what = sim.memory_limit_MB * 1e6, f"simulation.memory_limit_MB = {sim.memory_limit_MB:g}"
+    else:
+        avail = available_memory_bytes()
+        if avail is None:
+            return need
+        limit, what = 0.5 * avail, f"half the {avail / 1e9:.3g} GB available"
+    if need > limit:
+        n = int(round(sim.duration_s / sim.dt_s))
+        raise ScenarioError(
+            f"the run needs about {need / 1e6:.4g} MB ({n:.4g} samples of dt_s = {sim.dt_s:g} s over "
+            f"duration_s = {sim.duration_s:g} s, {kept:.4g} kept), more than {what}: lower "
+            f"simulation.duration_s, raise simulation.dt_s, keep fewer samples with "
+            f"simulation.record_every (now {sim.record_every}) or raise simulation.memory_limit_MB",
+            key="simulation.duration_s")
+    return need
 
 
 def _needs_own_plant_model(s: Scenario) -> bool:

@@ -13,7 +13,7 @@ from typing import Any
 
 from spacempc.config.loading import load
 from spacempc.config.scenario import Scenario
-from spacempc.factories import Built, build
+from spacempc.factories import Built, build, check_memory
 from spacempc.io import OutputError, atomic_dir, check_output_dir, umask, write_json
 from spacempc.progress import progress
 
@@ -59,6 +59,7 @@ def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLik
     :func:`save_run`). Returns the metrics."""
     s = _as_scenario(scenario, overrides)
     check_output_dir(out_dir)  # fail before minutes of simulation
+    check_memory(s)  # and before compiling: a run that cannot fit is refused in one line
     built = build(s)
     log.debug("running %s (%g s simulated)", s.name, s.simulation.duration_s)
     result = built.simulate()

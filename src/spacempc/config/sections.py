@@ -131,6 +131,10 @@ class SimulationSection(Section):
     DOC = "closed loop"
     dt_s: float = key(0.01, unit="s", gt=0.0, doc="sampling period T_s (controller and plant)")
     duration_s: float = key(unit="s", gt=0.0, doc="simulated time")
+    record_every: int = key(1, ge=1, doc="keep every k-th sample in the result (trajectory.csv, figures); "
+                                         "the metrics still see every sample (medians: the kept ones)")
+    memory_limit_MB: float = key(0.0, unit="MB", ge=0.0, doc="refuse a run whose estimated memory exceeds "
+                                                             "this; 0 = half the memory available at start")
 
 
 class SupervisorSection(Section):

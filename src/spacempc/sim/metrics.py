@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Objective", "Metrics", "compute", "names", "label", "unit", "kind", "objective_for"]
+__all__ = ["Objective", "Metrics", "compute", "Accumulator", "names", "label", "unit", "kind", "objective_for"]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -349,3 +349,165 @@ def compute(result, task: Objective) -> Metrics:
     it = result.iterations[result.iterations >= 0]
     m["iterations_mean"] = float(it.mean()) if it.size else None
     return Metrics(**to_jsonable(m))
+
+
+# ------------------------------------------------------------------------------------------------
+# The same figures, chunk by chunk (long runs recorded with simulation.record_every > 1)
+# ------------------------------------------------------------------------------------------------
+class Accumulator:
+    """:func:`compute` fed chunk by chunk, in bounded memory: :func:`spacempc.sim.simulate.simulate`
+    feeds every sample at full resolution while the result keeps only every ``record_every``-th
+    one. Every metric equals :func:`compute`'s on the full run (sums up to rounding), except the
+    medians (``median_residual``, ``update_time_median_s``), taken over the kept samples.
+
+    Parameters
+    ----------
+    task : Objective
+    nx, nu, substeps : int
+    dt : float
+        Sampling period (s).
+    t0 : float
+        Time of the first sample (s).
+    """
+
+    def __init__(self, task: Objective, nx: int, nu: int, substeps: int, dt: float, t0: float):
+        if task.passive_index >= nx:
+            raise ValueError(f"passive_index: expected a state index < {nx}, got {task.passive_index}")
+        self.task, self.nx, self.nu, self.substeps, self.dt, self.t0 = task, nx, nu, substeps, dt, t0
+        self.vi = task.velocity_index if task.velocity_index is not None else (
+            task.passive_index + 1 if task.passive_index + 1 < nx else None)
+        self.n = 0
+        self.counts = {"ok": 0, "degraded": 0, "failed": 0}
+        self.last_outside = -1  # global index of the last sample outside the settling band
+        self.pos_finite = True
+        self.overshoot = -np.inf
+        self.gap_max = -np.inf
+        self.impulse = 0.0
+        self.firings = np.zeros(nu, dtype=np.int64)
+        self.on_rows = np.zeros(nu, dtype=np.int64)
+        self.run_len = np.zeros(nu, dtype=np.int64)  # current ON run (profile rows)
+        self.prev_on = np.zeros(nu, dtype=bool)
+        self.shortest = None
+        self.both_rows = 0
+        self.res_max = -np.inf
+        self.res_last = np.nan
+        self.upd_max = -np.inf
+        self.it_sum, self.it_n = 0, 0
+        self.start = None
+
+    def _band(self):
+        t = self.task
+        move = float(t.target_m) - float(t.start_m)
+        return t.band * abs(move) if move != 0 else t.band, np.sign(move)
+
+    def _positions(self, xx: np.ndarray, first_index: int) -> None:
+        t = self.task
+        if t.target_m is not None and xx.shape[0]:
+            pos = xx[:, t.passive_index]
+            target = float(t.target_m)
+            band, sgn = self._band()
+            if not np.all(np.isfinite(pos)):
+                self.pos_finite = False
+            outside = np.flatnonzero(~(np.abs(pos - target) <= band))
+            if outside.size:
+                self.last_outside = first_index + int(outside[-1])
+            excess = (pos - target) * sgn if sgn != 0 else np.abs(pos - target)
+            if np.isfinite(excess).any():
+                self.overshoot = max(self.overshoot, float(np.nanmax(excess)))
+        for i, j, nom in t.gaps:
+            e = np.abs(xx[:, i] - xx[:, j] - nom)
+            e = e[np.isfinite(e)]
+            if e.size:
+                self.gap_max = max(self.gap_max, float(e.max()))
+
+    def add(self, x, u_profile, residual, update_time_s, iterations, status) -> None:
+        """One chunk of consecutive samples (time-major, full resolution)."""
+        k = int(x.shape[0])
+        if k == 0:
+            return
+        for s in ("ok", "degraded", "failed"):
+            self.counts[s] += int(np.sum(status == s))
+        self._positions(x, self.n)
+        h = self.dt / self.substeps
+        on = np.abs(u_profile) > self.task.on_threshold_N
+        self.impulse += float(np.sum(np.abs(u_profile)) * h)
+        self.on_rows += on.sum(axis=0)
+        for i in range(self.nu):
+            col = on[:, i]
+            prev = np.concatenate(([self.prev_on[i]], col[:-1]))
+            starts = np.flatnonzero(col & ~prev)
+            stops = np.flatnonzero(~col & prev)  # the first OFF row after a run
+            self.firings[i] += starts.size
+            # complete runs: each stop closes the run begun at the latest start before it
+            run_starts = np.concatenate(([-self.run_len[i]] if self.prev_on[i] else [], starts)).astype(np.int64)
+            for stop in stops:
+                begun = run_starts[run_starts < stop].max()
+                length = (stop - begun) * h
+                self.shortest = length if self.shortest is None else min(self.shortest, length)
+            if col[-1]:
+                last_start = run_starts.max()
+                self.run_len[i] = on.shape[0] - last_start
+            else:
+                self.run_len[i] = 0
+            self.prev_on[i] = col[-1]
+        for a, b in self.task.opposing:
+            if 0 <= a < self.nu and 0 <= b < self.nu and a != b:
+                self.both_rows += int(np.sum(on[:, a] & on[:, b]))
+        r = residual[np.isfinite(residual)]
+        if r.size:
+            self.res_max = max(self.res_max, float(r.max()))
+        self.res_last = float(residual[-1])
+        u = update_time_s[np.isfinite(update_time_s)]
+        if u.size:
+            self.upd_max = max(self.upd_max, float(u.max()))
+        it = iterations[iterations >= 0]
+        self.it_sum += int(it.sum())
+        self.it_n += int(it.size)
+        self.n += k
+
+    def finish(self, x_final, *, completed: bool, kept_residual, kept_update_time_s,
+               isp_s: float | None = None) -> Metrics:
+        """The :class:`Metrics` once every sample was added (``x_final``: state after the last)."""
+        from spacempc.sim.result import to_jsonable
+
+        t, n, h = self.task, self.n, self.dt / self.substeps
+        m: dict = {"n_samples": n, "duration_s": n * self.dt, "completed": bool(completed),
+                   "n_ok": self.counts["ok"], "n_degraded": self.counts["degraded"],
+                   "n_failed": self.counts["failed"]}
+        m["clean"] = bool(completed and m["n_degraded"] == 0 and m["n_failed"] == 0)
+        xf = None if x_final is None else np.asarray(x_final, dtype=float)
+        if xf is not None:
+            self._positions(xf[None, :], n)
+        if t.target_m is not None and xf is not None:
+            target = float(t.target_m)
+            band, _ = self._band()
+            m["final_error_m"] = abs(float(xf[t.passive_index]) - target)
+            if not self.pos_finite or not abs(float(xf[t.passive_index]) - target) <= band:
+                m["settling_time_s"] = None
+            else:
+                k = self.last_outside + 1
+                tk = (self.t0 + self.dt * k) if k < n else (self.t0 + self.dt * (n - 1) + self.dt)
+                m["settling_time_s"] = float(tk - self.t0)
+            m["overshoot_m"] = max(0.0, self.overshoot) if math.isfinite(self.overshoot) else None
+        else:
+            m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
+        m["final_speed_mps"] = abs(float(xf[self.vi])) if (self.vi is not None and xf is not None) else None
+        m["impulse_Ns"] = self.impulse
+        m["firings"] = int(self.firings.sum())
+        m["firings_per_thruster"] = [int(v) for v in self.firings]
+        m["on_time_s"] = [float(v * h) for v in self.on_rows]
+        m["shortest_pulse_s"] = None if self.shortest is None else float(self.shortest)
+        pairs = [(a, b) for a, b in t.opposing if 0 <= a < self.nu and 0 <= b < self.nu and a != b]
+        m["time_both_on_s"] = float(self.both_rows * h) if pairs else None
+        if isp_s is not None and np.isfinite(float(isp_s)) and float(isp_s) > 0:
+            from spacempc.sim.actuators import propellant_kg
+            m["propellant_kg"] = propellant_kg(m["impulse_Ns"], float(isp_s))
+        if t.gaps:
+            m["max_gap_error_m"] = self.gap_max if math.isfinite(self.gap_max) else None
+        m["max_residual"] = self.res_max if math.isfinite(self.res_max) else None
+        m["final_residual"] = self.res_last if (n and math.isfinite(self.res_last)) else None
+        m["median_residual"] = _nan_stat(np.median, kept_residual)
+        m["update_time_median_s"] = _nan_stat(np.median, kept_update_time_s)
+        m["update_time_max_s"] = self.upd_max if math.isfinite(self.upd_max) else None
+        m["iterations_mean"] = self.it_sum / self.it_n if self.it_n else None
+        return Metrics(**to_jsonable(m))

@@ -176,6 +176,8 @@ class Result:
     @property
     def t_final(self) -> float:
         """End of the last sample (s)."""
+        if "t_final" in self.meta:  # a decimated run (simulation.record_every > 1)
+            return float(self.meta["t_final"])
         return float(self.t[-1] + self.dt) if self.n else float(self.meta.get("t0", 0.0))
 
     @property
@@ -249,6 +251,9 @@ class Result:
         >>> m["final_error_m"] < 0.1                              # doctest: +SKIP
         True
         """
+        if int(self.meta.get("record_every", 1)) > 1 and "metrics" in self.meta:
+            # a decimated run: its metrics were computed on every sample while it ran
+            return Metrics.from_dict(self.meta["metrics"])
         base = task if task is not None else objective_for(self)
         if not isinstance(base, Objective):
             raise TypeError(f"task: expected a Task or None, got {type(base).__name__}")

@@ -36,7 +36,8 @@ def _stat(stats, name: str, default):
 
 def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0, x_target=None,
              meta: dict | None = None, stop_on_failure: bool = True, *, initialise: bool = True,
-             z0=None, init_solve: bool | None = None) -> Result:
+             z0=None, init_solve: bool | None = None, record_every: int = 1, objective=None,
+             chunk: int = 65536) -> Result:
     """Run the closed loop for ``duration_s`` seconds and record every sample.
 
     The sample time is ``controller.dt``. The loop first calls ``actuator.reset()`` and, unless
@@ -89,6 +90,17 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     init_solve : bool, optional
         Also converge the full-horizon problem at ``(t0, x0)`` in ``init`` (default: the
         controller's own choice; CGMRES solves only when the horizon is not zero at ``t0``).
+    record_every : int, default 1
+        Keep every ``record_every``-th sample in the result (samples ``0, k, 2k, ...``; their
+        ``u_profile`` rows too); the loop then holds ``chunk`` full-resolution samples at a time,
+        so a long run needs memory for ``n / record_every`` samples only. The metrics still see
+        every sample: they are computed on the fly (:class:`spacempc.sim.metrics.Accumulator`,
+        needs ``objective``) and stored in ``result.meta["metrics"]``, which
+        :meth:`Result.metrics` returns (the medians are over the kept samples).
+    objective : spacempc.sim.metrics.Objective, optional
+        What the metrics measure; required when ``record_every > 1``.
+    chunk : int, default 65536
+        Samples per full-resolution buffer when ``record_every > 1``.
     stop_on_failure : bool, default True
         If the controller returns a non-finite input or the plant state becomes non-finite, stop
         and return the samples so far with ``meta["completed"] = False`` and ``meta["status"]``
@@ -147,15 +159,45 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         if x_target.shape != (nx,):
             raise ValueError(f"x_target: expected shape ({nx},), got {x_target.shape}")
 
-    ts = t0 + dt * np.arange(n)
-    X = np.full((n, nx), np.nan)
-    U_mpc = np.full((n, nu), np.nan)
-    U = np.full((n, nu), np.nan)
-    res = np.full(n, np.nan)
-    its = np.full(n, -1, dtype=int)
-    upd = np.full(n, np.nan)
-    sts = np.full(n, "unknown", dtype=object)
-    profiles: list[np.ndarray] = []
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
+        raise ValueError(f"record_every: expected an integer >= 1, got {record_every!r}")
+    record_every = int(record_every)
+    decimate = record_every > 1
+    if decimate and objective is None:
+        raise ValueError("objective: record_every > 1 computes the metrics on the fly and needs the "
+                         "Objective (spacempc.sim.metrics.Objective)")
+    cap = max(1, min(n, int(chunk))) if decimate else n  # full-resolution buffer length
+    X = np.full((cap, nx), np.nan)
+    U_mpc = np.full((cap, nu), np.nan)
+    U = np.full((cap, nu), np.nan)
+    res = np.full(cap, np.nan)
+    its = np.full(cap, -1, dtype=int)
+    upd = np.full(cap, np.nan)
+    sts = np.full(cap, "unknown", dtype=object)
+    substeps = int(getattr(actuator, "substeps", 1) or 1)
+    prof = np.full((cap * substeps, nu), np.nan)
+    kept: list[tuple] = []  # (first global index, decimated rows of each array) per flushed chunk
+    acc = None
+    if decimate:
+        from spacempc.sim.metrics import Accumulator
+
+        acc = Accumulator(objective, nx, nu, substeps, dt, t0)
+
+    def flush(base: int, m: int) -> None:
+        """Hand samples base .. base+m-1 (buffer rows 0 .. m-1) on: all of them to the
+        accumulator, every record_every-th to the result."""
+        if m == 0:
+            return
+        if acc is None:
+            kept.append((X[:m], U_mpc[:m], U[:m], prof[: m * substeps], res[:m], its[:m], upd[:m], sts[:m]))
+            return
+        acc.add(X[:m], prof[: m * substeps], res[:m], upd[:m], its[:m], sts[:m])
+        first = (-base) % record_every
+        rows = np.arange(first, m, record_every)
+        prow = (rows[:, None] * substeps + np.arange(substeps)[None, :]).reshape(-1)
+        kept.append((X[rows].copy(), U_mpc[rows].copy(), U[rows].copy(), prof[prow].copy(), res[rows].copy(),
+                     its[rows].copy(), upd[rows].copy(), sts[rows].copy()))
+
     measure = plant.measure if isinstance(plant, Measuring) else None
     status, completed = "ok", True
     status_counts: dict[str, int] = {}
@@ -175,9 +217,14 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         raise ValueError("controller: initialise=False needs an initialised controller "
                          "(call controller.init(t0, x0, ...) or controller.set_solution(...) first)")
     k_done = 0
+    base = 0  # global index of buffer row 0
     for k in range(n):
-        t = ts[k]
-        X[k] = x
+        t = t0 + dt * k  # = (t0 + dt * np.arange(n))[k], without the n floats
+        j = k - base
+        if j == cap:
+            flush(base, cap)
+            base, j = k, 0
+        X[j] = x
         y = measure(t, x) if measure is not None else x.copy()
         w0 = time.perf_counter()
         u_mpc = np.asarray(controller.update(t, y), dtype=float).reshape(-1)
@@ -190,17 +237,20 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
                 raise FloatingPointError(status)
             break
         stats = getattr(controller, "stats", None)
-        U_mpc[k] = u_mpc
-        res[k] = float(_stat(stats, "residual", np.nan))
-        its[k] = int(_stat(stats, "iterations", -1))
-        upd[k] = float(_stat(stats, "update_time_s", wall))
+        U_mpc[j] = u_mpc
+        res[j] = float(_stat(stats, "residual", np.nan))
+        its[j] = int(_stat(stats, "iterations", -1))
+        upd[j] = float(_stat(stats, "update_time_s", wall))
         st = _stat(stats, "status", None)
         if st is not None:
             status_counts[str(st)] = status_counts.get(str(st), 0) + 1
-            sts[k] = str(st)
+            sts[j] = str(st)
         profile = np.asarray(actuator.apply(t, u_mpc, dt), dtype=float).reshape(-1, nu)
-        profiles.append(profile)
-        U[k] = profile.mean(axis=0)
+        if profile.shape[0] != substeps:
+            raise ValueError(f"actuator.apply: expected a profile of {substeps} rows (actuator.substeps), "
+                             f"got {profile.shape[0]}")
+        prof[j * substeps:(j + 1) * substeps] = profile
+        U[j] = profile.mean(axis=0)
         x = np.asarray(plant.step(t, x, profile, dt), dtype=float)
         k_done = k + 1
         if not np.all(np.isfinite(x)):
@@ -208,8 +258,8 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
             if not stop_on_failure:
                 raise FloatingPointError(status)
             break
+    flush(base, k_done - base)
 
-    sl = slice(0, k_done)
     info = dict(meta or {})
     info.setdefault("controller", type(controller).__name__)
     info.setdefault("actuator", repr(actuator))
@@ -231,8 +281,18 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
     input_names = _names((controller, plant), "input_names", nu, None)
     state_units = _names((controller, plant, getattr(plant, "problem", None)), "state_units", nx, None)
     input_units = _names((controller, plant, getattr(plant, "problem", None)), "input_units", nu, None)
-    u_profile = np.vstack(profiles) if profiles else np.empty((0, nu))
-    return Result(t=ts[sl], x=X[sl], u_mpc=U_mpc[sl], u=U[sl], u_profile=u_profile, residual=res[sl],
-                  iterations=its[sl], update_time_s=upd[sl], state_names=state_names,
+    cols = list(kept[0]) if len(kept) == 1 else [np.concatenate([c[i] for c in kept]) for i in range(8)]
+    if not kept:
+        cols = [np.empty((0, nx)), np.empty((0, nu)), np.empty((0, nu)), np.empty((0, nu)), np.empty(0),
+                np.empty(0, dtype=int), np.empty(0), np.empty(0, dtype=object)]
+    kx, kumpc, ku, kprof, kres, kits, kupd, ksts = cols
+    kt = t0 + dt * np.arange(0, k_done, record_every)
+    if decimate:
+        info["record_every"] = record_every
+        info["t_final"] = float((t0 + dt * (k_done - 1)) + dt) if k_done else t0
+        info["metrics"] = acc.finish(x, completed=completed, kept_residual=kres, kept_update_time_s=kupd,
+                                     isp_s=info.get("isp_s")).to_dict()
+    return Result(t=kt, x=kx, u_mpc=kumpc, u=ku, u_profile=kprof, residual=kres,
+                  iterations=kits, update_time_s=kupd, state_names=state_names,
                   input_names=input_names, state_units=state_units, input_units=input_units, dt=dt,
-                  x_final=x, meta=info, status=sts[sl])
+                  x_final=x, meta=info, status=ksts)

@@ -1,0 +1,66 @@
+"""Issue 9, item 2: a run's memory is estimated before it starts, and long runs keep every k-th
+sample while their metrics still see every sample."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from spacempc import cli
+from spacempc.factories import build, check_memory, memory_estimate
+from spacempc.scenario import ScenarioError, load
+from spacempc.sim.simulate import simulate
+
+MEDIANS = {"median_residual", "update_time_median_s", "update_time_max_s"}  # timing, medians: kept samples
+
+
+@pytest.mark.parametrize("name, sets", [
+    ("direct", ["simulation.duration_s=4.0", "faults.noise_std=[0.01, 0.0]"]),
+    ("cooperative", ["simulation.duration_s=3.0"]),
+])
+def test_decimated_metrics_equal_the_full_runs(name, sets):
+    built = build(load(name, sets))
+    full = built.simulate()
+    m_full = full.metrics(built.task)
+    dec = simulate(built.controller, built.plant, built.actuator, built.x0.copy(), built.duration_s,
+                   x_target=built.x_target.copy(), meta=built.meta, record_every=7, objective=built.task,
+                   chunk=37)
+    assert dec.n == math.ceil(full.n / 7) and dec.meta["record_every"] == 7
+    np.testing.assert_array_equal(dec.x, full.x[::7])
+    np.testing.assert_array_equal(dec.t, full.t[::7])
+    assert dec.t_final == full.t_final
+    m_dec = dec.metrics(built.task)
+    assert m_full["firings"] > 0
+    for k, v in m_full.items():
+        if k in MEDIANS:
+            continue
+        w = m_dec[k]
+        if isinstance(v, float):
+            assert w == pytest.approx(v, rel=1e-12, abs=1e-12), k
+        else:
+            assert w == v, k
+
+
+def test_a_run_that_cannot_fit_is_refused_before_anything(tmp_path, capsys):
+    out = tmp_path / "r"
+    rc = cli.main(["run", "direct", "--set", "simulation.dt_s=1e-9", "--set", "simulation.duration_s=1",
+                   "--out", str(out)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert "simulation.duration_s" in err and "MB" in err and "simulation.record_every" in err
+    assert not out.exists()
+    rc = cli.main(["run", "direct", "--set", "simulation.duration_s=1e12", "--out", str(out)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "1e+14 samples" in err, err
+
+
+def test_memory_estimate_and_limit():
+    s = load("direct", ["simulation.duration_s=100", "simulation.memory_limit_MB=2"])
+    kept, need = memory_estimate(s)
+    assert kept == 10000 and need > 1e6
+    with pytest.raises(ScenarioError, match="simulation.memory_limit_MB = 2"):
+        check_memory(s)
+    s2 = s.with_values({"simulation.record_every": 100})
+    assert memory_estimate(s2)[0] == 100 and check_memory(s2) <= 2e6
