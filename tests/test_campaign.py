@@ -337,3 +337,47 @@ def test_a_full_disk_is_one_line_exit_2_and_resumable(tiny, tmp_path, monkeypatc
     monkeypatch.setattr(cp, "_commit", real)
     assert cli.main(argv) == 0
     assert len(pd.read_parquet(tmp_path / "c" / "runs.parquet")) == 4
+
+
+def test_a_criteria_change_updates_spec_and_manifest(tiny, tmp_path):
+    out = tmp_path / "c"
+    cp.run_campaign(tiny, out, runs=1, workers=1, progress=False, figures=False)
+    stricter = TINY.replace("final_error_m_max = 30.0", "final_error_m_max = 0.001")
+    s = cp.run_campaign(cp.loads_spec(stricter), out, runs=1, workers=1, progress=False, figures=False)
+    assert s["n_success"] == 0 and s["executed_now"] == 0
+    assert (out / "spec.toml").read_text() == stricter
+    assert json.loads((out / "campaign.json").read_text())["criteria"]["final_error_m_max"] == 0.001
+
+
+def test_a_spec_with_a_utf8_bom_is_read(tmp_path):
+    p = tmp_path / "bom.toml"
+    p.write_text(TINY, encoding="utf-8-sig")
+    assert cp.load_spec(p) == cp.loads_spec(TINY)
+
+
+@pytest.mark.parametrize("where", ["set", "scenario", "spec", "dotted"])
+def test_deep_nesting_is_one_line(tmp_path, capsys, where):
+    deep = "[" * 400 + "1" + "]" * 400
+    argv = ["show", "direct"]
+    if where == "set":
+        argv += ["--set", f"faults.mass_scale={deep}"]
+    elif where == "dotted":
+        argv += ["--set", "faults." + ".".join(["a"] * 400) + "=1"]
+    elif where == "scenario":
+        (tmp_path / "s.toml").write_text("[scenario]\na = " + "{b = " * 400 + "1" + "}" * 400 + "\n")
+        argv = ["show", str(tmp_path / "s.toml")]
+    else:
+        (tmp_path / "c.toml").write_text(TINY.replace("low = 0.9", f"low = {deep}"))
+        argv = ["campaign", str(tmp_path / "c.toml"), "--out", str(tmp_path / "c")]
+    rc = cli.main(argv)
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err[:500]
+
+
+def test_a_scenario_with_a_utf8_bom_is_read(tmp_path):
+    from spacempc import config
+
+    p = tmp_path / "s.toml"
+    p.write_text('[scenario]\nname = "bom"\n[model]\nkind = "rigid"\n[simulation]\nduration_s = 1.0\n',
+                 encoding="utf-8-sig")
+    assert config.load(p).name == "bom"

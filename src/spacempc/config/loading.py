@@ -132,11 +132,57 @@ def parse_toml_bytes(raw: bytes, source: str) -> dict:
     return parse_toml_text(text, source)
 
 
+#: Deepest nesting of tables and lists accepted from a file or --set (the deepest real key is 3).
+MAX_DEPTH = 32
+
+
+def depth(obj: Any) -> int:
+    """Nesting depth of tables and lists (iterative: no recursion on a hostile input)."""
+    best, stack = 0, [(obj, 0)]
+    while stack:
+        node, d = stack.pop()
+        if isinstance(node, Mapping):
+            children = node.values()
+        elif isinstance(node, (list, tuple)):
+            children = node
+        else:
+            best = max(best, d)
+            continue
+        best = max(best, d + 1)
+        if best > MAX_DEPTH:
+            return best
+        stack.extend((c, d + 1) for c in children)
+    return best
+
+
+def check_depth(obj: Any, source: str | None, key: str | None = None) -> Any:
+    """``obj``, or a one-line :class:`ScenarioError` if it nests deeper than :data:`MAX_DEPTH`."""
+    if depth(obj) > MAX_DEPTH:
+        raise ScenarioError(f"nested more than {MAX_DEPTH} levels deep (tables or lists); no scenario "
+                            "key needs more than 3", key=key, source=source)
+    return obj
+
+
+def loads_toml(text: str, source: str | None, key: str | None = None) -> dict:
+    """``tomllib.loads`` with a leading UTF-8 byte-order mark dropped and hostile nesting refused
+    in one line (a ``ValueError`` for invalid TOML is the caller's)."""
+    if text.startswith("\ufeff"):  # a BOM (Windows editors): TOML forbids it, we read through it
+        text = text[1:]
+    try:
+        data = tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(f"nested more than {MAX_DEPTH} levels deep (tables or lists); no scenario "
+                            "key needs more than 3", key=key, source=source) from None
+    return check_depth(data, source, key)
+
+
 def parse_toml_text(text: str, source: str) -> dict:
     """TOML text -> dict, or a :class:`ScenarioError` naming ``source`` and the line."""
     try:
-        return tomllib.loads(text)
+        return loads_toml(text, source)
     except ValueError as e:  # TOMLDecodeError carries "(at line L, column C)"
+        if isinstance(e, ScenarioError):
+            raise
         raise ScenarioError(f"invalid TOML: {e}", source=source) from None
 
 
@@ -251,10 +297,12 @@ def parse_override(item: str) -> tuple[str, Any]:
     if value == "":
         raise ScenarioError("missing value after '='", key=key, source="--set")
     try:
-        parsed = tomllib.loads(f"v = {value}")
+        parsed = loads_toml(f"v = {value}", "--set", key)
         if set(parsed) != {"v"}:
             raise tomllib.TOMLDecodeError("trailing text")
         return key, parsed["v"]
+    except ScenarioError:
+        raise
     except ValueError:  # TOMLDecodeError, or an integer beyond Python's digit limit
         pass
     if _BARE_RE.fullmatch(value):

@@ -167,9 +167,15 @@ def _prepare_out(out: Path, spec: CampaignSpec) -> Path:
                 raise OutputError(f"--out {out}: is a non-empty directory that is not a spacempc campaign; "
                                   "refusing to write there (choose a new or empty directory)")
         (out / "runs").mkdir(parents=True, exist_ok=True)
-        if not manifest.is_file():
-            atomic_write(manifest, json.dumps(want, indent=2) + "\n")
-            atomic_write(out / "spec.toml", spec.text or "")
+        # the same runs, but the criteria (or the default --runs) may have changed: the folder
+        # describes the spec it was last run with
+        want["criteria"] = spec.criteria.describe()
+        text = json.dumps(want, indent=2) + "\n"
+        if not manifest.is_file() or manifest.read_text(encoding="utf-8") != text:
+            atomic_write(manifest, text)
+        spec_file = out / "spec.toml"
+        if not spec_file.is_file() or spec_file.read_text(encoding="utf-8") != (spec.text or ""):
+            atomic_write(spec_file, spec.text or "")
         probe = tempfile.mkstemp(prefix=".probe-", dir=out / "runs")
         os.close(probe[0])
         os.unlink(probe[1])

@@ -21,7 +21,7 @@ import numpy as np
 
 from spacempc import config
 from spacempc.config.errors import ScenarioError, num, show, suggest
-from spacempc.config.loading import looks_like_path, set_dotted
+from spacempc.config.loading import loads_toml, looks_like_path, set_dotted
 from spacempc.config.render import toml_literal
 
 __all__ = ["CampaignError", "CampaignSpec", "Dispersion", "Criteria", "DISTRIBUTIONS", "load_spec",
@@ -270,7 +270,9 @@ def loads_spec(text: str, *, source: str = "<string>", base_dir: str | os.PathLi
     if not isinstance(text, str):
         raise _err(f"expected TOML text (str), got {type(text).__name__}", source=source)
     try:
-        data = tomllib.loads(text)
+        data = loads_toml(text, source)
+    except ScenarioError as e:
+        raise _err(e.message, key=e.key, source=source) from None
     except ValueError as e:
         raise _err(f"invalid TOML: {e}", source=source) from None
     try:
