@@ -375,9 +375,12 @@ def test_deep_nesting_is_one_line(tmp_path, capsys, where):
 
 
 def test_a_scenario_with_a_utf8_bom_is_read(tmp_path):
+    from importlib import resources
+
     from spacempc import config
 
     p = tmp_path / "s.toml"
-    p.write_text('[scenario]\nname = "bom"\n[model]\nkind = "rigid"\n[simulation]\nduration_s = 1.0\n',
+    p.write_text(resources.files("spacempc").joinpath("scenarios/direct.toml").read_text(encoding="utf-8"),
                  encoding="utf-8-sig")
-    assert config.load(p).name == "bom"
+    assert p.read_bytes().startswith(b"\xef\xbb\xbf")
+    assert config.load(p).to_dict() == config.load("direct").to_dict()
