@@ -384,3 +384,26 @@ def test_a_scenario_with_a_utf8_bom_is_read(tmp_path):
                  encoding="utf-8-sig")
     assert p.read_bytes().startswith(b"\xef\xbb\xbf")
     assert config.load(p).to_dict() == config.load("direct").to_dict()
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_every_choice_is_checked_whatever_the_seed(seed):
+    bad = TINY.replace("seed = 11", f"seed = {seed}") + (
+        '\n[[dispersion]]\nkey = "faults.stuck_index"\ndist = "choice"\nvalues = [0, 1, 7]\n')
+    with pytest.raises(cp.CampaignError, match=r"faults.stuck_index: choice 7 is not a valid value"):
+        cp.loads_spec(bad)
+
+
+def test_an_untruncated_normal_on_a_positive_key_is_refused():
+    spec = TINY.replace('key = "faults.mass_scale[0]"\ndist = "uniform"\nlow = 0.9\nhigh = 1.1',
+                        'key = "faults.mass_scale[0]"\ndist = "normal"\nmean = 1.0\nstd = 0.1')
+    with pytest.raises(cp.CampaignError, match=r"untruncated normal's low tail.*add low/high"):
+        cp.loads_spec(spec)
+    ok = spec.replace("std = 0.1", "std = 0.1\nlow = 0.5\nhigh = 1.5")
+    assert cp.loads_spec(ok).dispersions[0].low == 0.5
+
+
+def test_a_uniform_reaching_outside_the_range_is_refused():
+    spec = TINY.replace("low = 0.9\nhigh = 1.1", "low = -0.1\nhigh = 1.1")
+    with pytest.raises(cp.CampaignError, match=r"faults.mass_scale\[0\]: low is not a valid value"):
+        cp.loads_spec(spec)

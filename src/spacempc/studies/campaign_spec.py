@@ -387,6 +387,8 @@ def _validate_spec(data: Mapping, base_dir) -> CampaignSpec:
     spec = CampaignSpec(name=name, description=desc, scenario_ref=ref, base=base,
                         overrides=tuple(overrides), dispersions=tuple(dispersions), criteria=criteria,
                         seed=seed, runs=runs)
+    for i, d in enumerate(dispersions):
+        _check_support(d, f"dispersion[{i}]", base)
     # a first draw must give a valid scenario (types and lengths of the drawn values)
     try:
         scenario_with(base, spec.run_values(0))
@@ -451,6 +453,37 @@ def _validate_dispersion(d: dict, where: str, base: dict, scenario) -> Dispersio
                        f"{'nothing' if vals is None else show(vals)}", key=f"{where}.values")
         kw["values"] = tuple(_freeze(v) for v in vals)
     return Dispersion(key=key, dist=dist, **kw)
+
+
+def _support_values(d: Dispersion) -> list[tuple[str, Any]]:
+    """``(what, value)`` pairs spanning every value ``d`` can draw: the interval's ends, each
+    choice; ``±1e300`` stands for an untruncated normal's open side."""
+    if d.dist == "choice":
+        return [(f"choice {_plain(v)!r}", _plain(v)) for v in d.values]
+    if d.dist == "uniform":
+        return [("low", d.low), ("high", d.high)]
+    lo = ("low", d.low) if d.low is not None else ("an untruncated normal's low tail (no low)", -1e300)
+    hi = ("high", d.high) if d.high is not None else ("an untruncated normal's high tail (no high)", 1e300)
+    return [lo, hi]
+
+
+def _check_support(d: Dispersion, where: str, base: dict) -> None:
+    """Every value ``d`` can draw must be valid for its key (not only run 0's draw)."""
+    section, key = d.path.split(".", 1)
+    for what, v in _support_values(d):
+        cur = base[section][key]
+        if d.index is not None:
+            value = list(cur)
+            value[d.index] = v
+        elif isinstance(cur, (list, tuple)) and d.dist != "choice":
+            value = [v] * len(cur)
+        else:
+            value = v
+        try:
+            scenario_with(base, {d.path: value})
+        except ScenarioError as e:
+            hint = (" (add low/high: the draws are clipped to [low, high])" if "untruncated" in what else "")
+            raise _err(f"{d.key}: {what} is not a valid value: {e.message}{hint}", key=where) from None
 
 
 def _freeze(v):
