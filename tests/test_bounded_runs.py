@@ -64,3 +64,32 @@ def test_memory_estimate_and_limit():
         check_memory(s)
     s2 = s.with_values({"simulation.record_every": 100})
     assert memory_estimate(s2)[0] == 100 and check_memory(s2) <= 2e6
+
+
+def test_run_out_follows_a_symlink_to_a_directory(tmp_path, capsys):
+    target = tmp_path / "target"
+    target.mkdir()
+    link = tmp_path / "l"
+    link.symlink_to(target)
+    argv = ["run", "direct", "--set", "simulation.duration_s=0.5", "--out", str(link), "--no-figures"]
+    assert cli.main(argv) == 0
+    assert cli.main(argv) == 0  # and replaces the previous result there
+    capsys.readouterr()
+    assert link.is_symlink() and (target / "metrics.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l", "target"]  # no .l.old-* left
+
+
+@pytest.mark.parametrize("kind", ["dangling", "mount"])
+def test_run_out_dangling_link_or_mount_point_is_refused_before_simulating(tmp_path, capsys, monkeypatch, kind):
+    import spacempc.factories as fx
+
+    if kind == "dangling":
+        out = tmp_path / "l"
+        out.symlink_to(tmp_path / "nowhere")
+    else:
+        out = "/proc"
+    monkeypatch.setattr(fx.Built, "simulate", lambda self: pytest.fail("simulated before checking --out"))
+    rc = cli.main(["run", "direct", "--set", "simulation.duration_s=0.5", "--out", str(out)])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1
+    assert ("dangling symbolic link" if kind == "dangling" else "mount point") in err, err

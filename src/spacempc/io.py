@@ -99,6 +99,18 @@ def write_json(path: str | os.PathLike, obj: Any, **dumps_kwargs) -> Path:
     return atomic_write(path, text + "\n")
 
 
+def _follow(out_dir: str | os.PathLike) -> Path:
+    """The absolute ``--out`` path, a symbolic link followed to its target (so the target gets
+    the result, not a folder in place of the link); a dangling link is refused."""
+    out = Path(out_dir).expanduser().absolute()
+    if out.is_symlink():
+        target = out.resolve()
+        if not target.exists():
+            raise OutputError(f"--out {out_dir}: is a dangling symbolic link (to {os.readlink(out)})")
+        return target
+    return out
+
+
 def check_output_dir(out_dir: str | os.PathLike, *, markers: Iterable[str] = RESULT_MARKERS,
                      what: str = "a spacempc result") -> Path:
     """Fail early (:class:`OutputError`) if ``out_dir`` cannot receive a result.
@@ -107,9 +119,12 @@ def check_output_dir(out_dir: str | os.PathLike, *, markers: Iterable[str] = RES
     non-empty directory without any of ``markers`` (not a previous result): a result directory
     is replaced, anything else is never deleted. Returns the absolute path.
     """
-    out = Path(out_dir).expanduser().absolute()
+    out = _follow(out_dir)
     markers = tuple(markers)
     try:
+        if os.path.ismount(out):
+            raise OutputError(f"--out {out_dir}: is a mount point; a result cannot be swapped in there "
+                              "atomically (give a folder inside it)")
         if out.exists():
             if not out.is_dir():
                 raise OutputError(f"--out {out_dir}: exists and is not a directory")
