@@ -93,3 +93,17 @@ def test_run_out_dangling_link_or_mount_point_is_refused_before_simulating(tmp_p
     _, err = capsys.readouterr()
     assert rc == 2 and err.count("\n") == 1
     assert ("dangling symbolic link" if kind == "dangling" else "mount point") in err, err
+
+
+def test_the_cli_gives_each_run_a_verdict_beside_the_solver_health(tmp_path, capsys):
+    stuck = ["--set", "faults.stuck=off", "--set", "faults.stuck_index=1", "--set", "faults.stuck_from_s=5"]
+    rc = cli.main(["run", "direct", *stuck, "--out", str(tmp_path / "a"), "--no-figures"])
+    out, err = capsys.readouterr()
+    assert rc == 0
+    assert "verdict: target NOT reached (final error" in out and "solver clean" in out
+    assert "warning: direct: target not reached" in err
+    rc = cli.main(["run", "direct", "--out", str(tmp_path / "b"), "--no-figures"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and "verdict: target reached" in out and "target not reached" not in err
+    import json
+    assert json.loads((tmp_path / "b" / "metrics.json").read_text())["target_reached"] is True

@@ -109,6 +109,28 @@ def _print_metrics(name: str, metrics, out=None) -> None:
         print(f"  {k:<22} {_fmt(metrics[k])}", file=out)
 
 
+def _verdict(name: str, metrics: dict, out=None, err=None) -> None:
+    """The run's verdict beside the solver's health, one line on stdout; a mission that failed
+    also gets a warning on stderr (a clean solver does not mean the target was reached)."""
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    reached = metrics.get("target_reached")
+    health = "clean" if metrics.get("clean") else "not clean"
+    fe = metrics.get("final_error_m")
+    if reached is None:
+        print(f"verdict: no target to reach; solver {health}", file=out)
+        return
+    where = f"final error {_fmt(fe)} m" if fe is not None else "final error unknown"
+    if reached:
+        print(f"verdict: target reached ({where}, settled in {_fmt(metrics.get('settling_time_s'))} s); "
+              f"solver {health}", file=out)
+        return
+    print(f"verdict: target NOT reached ({where}, not settled in the task.settle_band band at the end); "
+          f"solver {health}", file=out)
+    print(f"spacempc: warning: {name}: target not reached: {where}, outside the settling band "
+          f"(task.settle_band) at the end of the run", file=err)
+
+
 def _warn_if_not_clean(name: str, metrics: dict, out=None) -> None:
     """One warning line on stderr when a run was not clean (degraded or failed samples, or an
     incomplete run): the headline numbers above it are then not the solver's best."""
@@ -138,6 +160,7 @@ def _configure_run(p):
 def _cmd_run(args) -> int:
     metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures)
     _print_metrics(str(args.scenario), metrics)
+    _verdict(str(args.scenario), metrics)
     _warn_if_not_clean(str(args.scenario), metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -154,6 +177,7 @@ def _cmd_reproduce(args) -> int:
     summary = sc.reproduce(args.out, args.overrides, figures=args.figures)
     for name, metrics in summary.items():
         _print_metrics(name, metrics)
+        _verdict(name, metrics)
         _warn_if_not_clean(name, metrics)
     print(f"wrote {args.out}")
     return EXIT_OK

@@ -141,6 +141,8 @@ class Metrics(Mapping):
 
     ``n_samples``, ``duration_s``, ``completed``; ``n_ok``, ``n_degraded``, ``n_failed`` (updates
     per controller status); ``clean`` (completed, no degraded or failed update);
+    ``target_reached`` (the mission's verdict, beside the solver's ``clean``: the run completed
+    and ends settled, inside the band around the target; ``None`` without a target);
     ``final_error_m`` (``|x_final[passive] - target|``); ``settling_time_s`` (from ``t[0]`` to
     the last entry into the band ``band * |target - start|``; ``None`` if it ends outside);
     ``overshoot_m`` (largest excursion beyond the target in the direction of the move);
@@ -160,6 +162,7 @@ class Metrics(Mapping):
     n_degraded: int | None = _m("updates degraded", rank=19, show=(_C,))
     n_failed: int | None = _m("updates failed", rank=20, show=(_C,))
     clean: bool | None = _m("clean", rank=1, show=(_C,))
+    target_reached: bool | None = _m("target reached", rank=1, show=(_S, _C, _T))
     final_error_m: float | None = _m("final error", "m", rank=2, show=(_S, _C, _P, _H, _T))
     settling_time_s: float | None = _m("settling time", "s", rank=3, show=(_S, _C, _P, _H, _T))
     overshoot_m: float | None = _m("overshoot", "m", rank=4, show=(_S, _C))
@@ -266,6 +269,13 @@ def _nan_stat(fn, a) -> float | None:
     return float(fn(a)) if a.size else None
 
 
+def _reached(m: dict, task: Objective) -> bool | None:
+    """The verdict: completed and settled in the band at the end (None without a target)."""
+    if task.target_m is None or m.get("final_error_m") is None:
+        return None
+    return bool(m["completed"] and m["settling_time_s"] is not None)
+
+
 def compute(result, task: Objective) -> Metrics:
     """The :class:`Metrics` of ``result`` for ``task``."""
     from spacempc.sim.result import to_jsonable
@@ -310,6 +320,7 @@ def compute(result, task: Objective) -> Metrics:
     else:
         m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
     m["final_speed_mps"] = abs(float(xf[vi])) if (vi is not None and xf is not None) else None
+    m["target_reached"] = _reached(m, task)
 
     # actuator metrics from the fine profile
     h = result.dt / result.substeps
@@ -492,6 +503,7 @@ class Accumulator:
         else:
             m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
         m["final_speed_mps"] = abs(float(xf[self.vi])) if (self.vi is not None and xf is not None) else None
+        m["target_reached"] = _reached(m, t)
         m["impulse_Ns"] = self.impulse
         m["firings"] = int(self.firings.sum())
         m["firings_per_thruster"] = [int(v) for v in self.firings]
