@@ -162,7 +162,7 @@ class Metrics(Mapping):
     n_degraded: int | None = _m("updates degraded", rank=19, show=(_C,))
     n_failed: int | None = _m("updates failed", rank=20, show=(_C,))
     clean: bool | None = _m("clean", rank=1, show=(_C,))
-    target_reached: bool | None = _m("target reached", rank=1, show=(_S, _C, _T))
+    target_reached: bool | None = _m("target reached", rank=1, show=(_S, _C))
     final_error_m: float | None = _m("final error", "m", rank=2, show=(_S, _C, _P, _H, _T))
     settling_time_s: float | None = _m("settling time", "s", rank=3, show=(_S, _C, _P, _H, _T))
     overshoot_m: float | None = _m("overshoot", "m", rank=4, show=(_S, _C))
