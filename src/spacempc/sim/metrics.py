@@ -6,7 +6,7 @@ The CLI's summary, the campaign's columns, percentiles and histograms, the compa
 the benchmark read the names from :class:`Metrics` (:func:`names`), never from their own lists.
 
     >>> names("summary")[:3]
-    ('completed', 'final_error_m', 'settling_time_s')
+    ('completed', 'target_reached', 'final_error_m')
     >>> label("impulse_Ns")
     'impulse (N s)'
 """
