@@ -268,3 +268,142 @@ def test_numbers_are_finite_in_the_summary(tiny, tmp_path):
     text = (tmp_path / "c" / "summary.json").read_text()
     assert "NaN" not in text and "Infinity" not in text
     assert np.isfinite(json.loads(text)["percentiles"]["impulse_Ns"]["p50"])
+
+
+# ----------------------------------------------------------------------------------------------
+# Issue 9: infrastructure, resources, addresses
+# ----------------------------------------------------------------------------------------------
+
+
+def test_dask_futures_are_released_as_runs_complete(tiny, tmp_path):
+    """A committed run holds no future on the cluster any more (a lost worker cannot make the
+    scheduler recompute it)."""
+    import distributed
+
+    held = []
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1",
+                                  protocol="tcp", dashboard_address=None) as cluster, \
+            distributed.Client(cluster, set_as_default=False) as client:
+        cp.run_campaign(tiny, tmp_path / "c", runs=4, scheduler=client, progress=False, figures=False,
+                        on_row=lambda row: held.append(len(client.futures)))
+    # the release is asynchronous (one event-loop round trip): allow one future of lag; keeping
+    # them all (the old behaviour) holds 4 at every row
+    assert len(held) == 4 and held[-1] <= 2 and held[-2] <= 3, held
+
+
+@pytest.mark.parametrize("address", ["foo", "http://127.0.0.1:8786", "", "tcp://127.0.0.1", "tcp://h:99999",
+                                     "127.0.0.1:8786 x"])
+def test_malformed_scheduler_address_is_refused_before_anything(tmp_path, capsys, address):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    import time as _t
+    tic = _t.monotonic()
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"),
+                   "--scheduler", address, "--no-progress"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "--scheduler" in err and "expected an address" in err, err
+    assert _t.monotonic() - tic < 5 and not (tmp_path / "c").exists()
+
+
+def test_unreachable_scheduler_creates_no_out(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    rc = cli.main(["campaign", str(spec), "--runs", "1", "--out", str(tmp_path / "c"),
+                   "--scheduler", "tcp://127.0.0.1:1", "--no-progress"])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "cannot connect" in err and not (tmp_path / "c").exists()
+
+
+def test_a_full_disk_is_one_line_exit_2_and_resumable(tiny, tmp_path, monkeypatch, capsys):
+    import errno
+
+    real = cp._commit
+    calls = []
+
+    def commit(runs_dir, row):
+        calls.append(row["run_id"])
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(runs_dir, row)
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    argv = ["campaign", str(spec), "--runs", "4", "--out", str(tmp_path / "c"), "--workers", "1",
+            "--no-progress", "--no-figures"]
+    monkeypatch.setattr(cp, "_commit", commit)
+    rc = cli.main(argv)
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "No space left on device" in err and "2 of 4 runs remain" in err, err
+    monkeypatch.setattr(cp, "_commit", real)
+    assert cli.main(argv) == 0
+    assert len(pd.read_parquet(tmp_path / "c" / "runs.parquet")) == 4
+
+
+def test_a_criteria_change_updates_spec_and_manifest(tiny, tmp_path):
+    out = tmp_path / "c"
+    cp.run_campaign(tiny, out, runs=1, workers=1, progress=False, figures=False)
+    stricter = TINY.replace("final_error_m_max = 30.0", "final_error_m_max = 0.001")
+    s = cp.run_campaign(cp.loads_spec(stricter), out, runs=1, workers=1, progress=False, figures=False)
+    assert s["n_success"] == 0 and s["executed_now"] == 0
+    assert (out / "spec.toml").read_text() == stricter
+    assert json.loads((out / "campaign.json").read_text())["criteria"]["final_error_m_max"] == 0.001
+
+
+def test_a_spec_with_a_utf8_bom_is_read(tmp_path):
+    p = tmp_path / "bom.toml"
+    p.write_text(TINY, encoding="utf-8-sig")
+    assert cp.load_spec(p) == cp.loads_spec(TINY)
+
+
+@pytest.mark.parametrize("where", ["set", "scenario", "spec", "dotted"])
+def test_deep_nesting_is_one_line(tmp_path, capsys, where):
+    deep = "[" * 400 + "1" + "]" * 400
+    argv = ["show", "direct"]
+    if where == "set":
+        argv += ["--set", f"faults.mass_scale={deep}"]
+    elif where == "dotted":
+        argv += ["--set", "faults." + ".".join(["a"] * 400) + "=1"]
+    elif where == "scenario":
+        (tmp_path / "s.toml").write_text("[scenario]\na = " + "{b = " * 400 + "1" + "}" * 400 + "\n")
+        argv = ["show", str(tmp_path / "s.toml")]
+    else:
+        (tmp_path / "c.toml").write_text(TINY.replace("low = 0.9", f"low = {deep}"))
+        argv = ["campaign", str(tmp_path / "c.toml"), "--out", str(tmp_path / "c")]
+    rc = cli.main(argv)
+    _, err = capsys.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err[:500]
+
+
+def test_a_scenario_with_a_utf8_bom_is_read(tmp_path):
+    from importlib import resources
+
+    from spacempc import config
+
+    p = tmp_path / "s.toml"
+    p.write_text(resources.files("spacempc").joinpath("scenarios/direct.toml").read_text(encoding="utf-8"),
+                 encoding="utf-8-sig")
+    assert p.read_bytes().startswith(b"\xef\xbb\xbf")
+    assert config.load(p).to_dict() == config.load("direct").to_dict()
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
+def test_every_choice_is_checked_whatever_the_seed(seed):
+    bad = TINY.replace("seed = 11", f"seed = {seed}") + (
+        '\n[[dispersion]]\nkey = "faults.stuck_index"\ndist = "choice"\nvalues = [0, 1, 7]\n')
+    with pytest.raises(cp.CampaignError, match=r"faults.stuck_index: choice 7 is not a valid value"):
+        cp.loads_spec(bad)
+
+
+def test_an_untruncated_normal_on_a_positive_key_is_refused():
+    spec = TINY.replace('key = "faults.mass_scale[0]"\ndist = "uniform"\nlow = 0.9\nhigh = 1.1',
+                        'key = "faults.mass_scale[0]"\ndist = "normal"\nmean = 1.0\nstd = 0.1')
+    with pytest.raises(cp.CampaignError, match=r"untruncated normal's low tail.*add low/high"):
+        cp.loads_spec(spec)
+    ok = spec.replace("std = 0.1", "std = 0.1\nlow = 0.5\nhigh = 1.5")
+    assert cp.loads_spec(ok).dispersions[0].low == 0.5
+
+
+def test_a_uniform_reaching_outside_the_range_is_refused():
+    spec = TINY.replace("low = 0.9\nhigh = 1.1", "low = -0.1\nhigh = 1.1")
+    with pytest.raises(cp.CampaignError, match=r"faults.mass_scale\[0\]: low is not a valid value"):
+        cp.loads_spec(spec)

@@ -6,7 +6,9 @@ is a function decorated with :func:`command`.
 
 Exit status: 0 success, 2 user mistake (bad scenario, bad ``--set``, missing file, unusable
 ``--out``, bad arguments; one line ``spacempc: error: ...`` on stderr, never a traceback),
-130 interrupted. Set ``SPACEMPC_DEBUG=1`` to get the traceback of a user error too.
+3 the infrastructure failed (a campaign's worker process died or its Dask scheduler was lost:
+one line saying how many runs remain; rerunning the same command finishes them), 130
+interrupted. Set ``SPACEMPC_DEBUG=1`` to get the traceback of a user error too.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from spacempc.sim import metrics as mx
 PROG = "spacempc"
 EXIT_OK = 0
 EXIT_USAGE = 2
+EXIT_INFRASTRUCTURE = 3
 EXIT_INTERRUPTED = 130
 
 
@@ -106,6 +109,28 @@ def _print_metrics(name: str, metrics, out=None) -> None:
         print(f"  {k:<22} {_fmt(metrics[k])}", file=out)
 
 
+def _verdict(name: str, metrics: dict, out=None, err=None) -> None:
+    """The run's verdict beside the solver's health, one line on stdout; a mission that failed
+    also gets a warning on stderr (a clean solver does not mean the target was reached)."""
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    reached = metrics.get("target_reached")
+    health = "clean" if metrics.get("clean") else "not clean"
+    fe = metrics.get("final_error_m")
+    if reached is None:
+        print(f"verdict: no target to reach; solver {health}", file=out)
+        return
+    where = f"final error {_fmt(fe)} m" if fe is not None else "final error unknown"
+    if reached:
+        print(f"verdict: target reached ({where}, settled in {_fmt(metrics.get('settling_time_s'))} s); "
+              f"solver {health}", file=out)
+        return
+    print(f"verdict: target NOT reached ({where}, not settled in the task.settle_band band at the end); "
+          f"solver {health}", file=out)
+    print(f"spacempc: warning: {name}: target not reached: {where}, outside the settling band "
+          f"(task.settle_band) at the end of the run", file=err)
+
+
 def _warn_if_not_clean(name: str, metrics: dict, out=None) -> None:
     """One warning line on stderr when a run was not clean (degraded or failed samples, or an
     incomplete run): the headline numbers above it are then not the solver's best."""
@@ -135,6 +160,7 @@ def _configure_run(p):
 def _cmd_run(args) -> int:
     metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures)
     _print_metrics(str(args.scenario), metrics)
+    _verdict(str(args.scenario), metrics)
     _warn_if_not_clean(str(args.scenario), metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -151,6 +177,7 @@ def _cmd_reproduce(args) -> int:
     summary = sc.reproduce(args.out, args.overrides, figures=args.figures)
     for name, metrics in summary.items():
         _print_metrics(name, metrics)
+        _verdict(name, metrics)
         _warn_if_not_clean(name, metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -337,6 +364,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         except OSError:  # pragma: no cover
             pass
         return EXIT_OK
+    except Exception as e:
+        from spacempc.studies.campaign import InfrastructureError
+
+        if not isinstance(e, InfrastructureError):
+            raise
+        if debug:
+            traceback.print_exc()
+        _error(str(e))
+        return EXIT_INFRASTRUCTURE
 
 
 if __name__ == "__main__":  # pragma: no cover
