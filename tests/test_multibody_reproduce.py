@@ -1,5 +1,6 @@
 """The multibody front end with one translational degree of freedom per body reproduces the
-paper's 1-D models (rigid, eq. 2-3; chain, eq. 6-11): same closed loops to 1e-9 m."""
+paper's 1-D models (rigid, eq. 2-3; chain, eq. 6-11): the same plants to 1e-9 m open loop,
+and the same closed loops within the loop's own measured round-off sensitivity."""
 
 import math
 
@@ -30,11 +31,26 @@ def test_rigid_body_reproduced():
     m = s.build()
     m.tracking_cost(x_target=[25.0, 0.0], Q=[900.0, 5e3], R=[1.0, 1.0], g1=1.0)
     assert m.ocp.is_implicit and not ref.is_implicit
+    # open loop: the same plant to 1e-9 m under the same (mirrored) thrust history
+    pr, pm = smp.compile_ocp(ref), smp.compile_ocp(m.ocp)
+    prof = np.zeros((800, pr.nuc))
+    prof[:, 0] = 50.0 * (np.arange(800) % 7 < 3)
+    prof[:, 1] = -50.0 * (np.arange(800) % 5 < 2)
+    profm = np.zeros((800, pm.nuc))
+    profm[:, 0], profm[:, 1] = prof[:, 0], -prof[:, 1]
+    xa = pr.core("integrate").rk4(0.0, np.zeros(2), prof, 0.01, 1, pr.p_default)
+    xc = pm.core("integrate").rk4(0.0, np.zeros(2), profm, 0.01, 1, pm.p_default)
+    assert np.abs(xa - xc).max() < 1e-9
+    # closed loop: the same trajectories within the loop's own round-off sensitivity, measured
+    # as for the chain below (the two kernels round their last bits differently: the implicit
+    # one solves M a = r, the explicit one divides by m, and the continuation amplifies that)
     a = _closed_loop(ref, [0.0, 0.0], 8.0)
     c = _closed_loop(m.ocp, [0.0, 0.0], 8.0)
-    assert np.abs(a.x - c.x).max() < 1e-9
-    np.testing.assert_allclose(a.u[:, 0], c.u[:, 0], atol=1e-6)
-    np.testing.assert_allclose(a.u[:, 1], -c.u[:, 1], atol=1e-6)
+    b = _closed_loop(ref, [0.0, 1e-16], 8.0)
+    floor_x, floor_u = np.abs(b.x - a.x).max(), np.abs(b.u - a.u).max()
+    assert np.abs(a.x - c.x).max() < max(1e-9, 10 * floor_x)
+    assert np.abs(a.u[:, 0] - c.u[:, 0]).max() < max(1e-6, 10 * floor_u)
+    assert np.abs(a.u[:, 1] + c.u[:, 1]).max() < max(1e-6, 10 * floor_u)
     assert a.x[-1, 0] > 5.0  # it moved
 
 
