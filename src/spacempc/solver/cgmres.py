@@ -338,7 +338,7 @@ class CGMRES(NMPCController):
         x = np.asarray(x, dtype=np.float64)
         if x.shape != (self.nx,):
             self._check_x(x)
-        u = self.U[: self.nu].copy()  # u_0 of U(t), before the advance
+        u = None if self._advanced else self.U[: self.nu].copy()  # u_0 of U(t), before the advance
         if self._variant == "fd":
             res, k, umax, lmax, cmin, cfrac = self._core.update(
                 float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
