@@ -267,13 +267,21 @@ def build_actuator(scenario: Scenario):
 
 
 def build_plant(scenario: Scenario, problem=None):
-    """:class:`~spacempc.sim.plant.RK4Plant` of the scenario's model (``problem``: an OCP or an
-    already compiled problem, to share the controller's kernels); a
-    :class:`~spacempc.sim.faults.FaultyPlant` when the [faults] section injects anything."""
+    """The plant of the [plant] section for the scenario's model (``problem``: an OCP or an
+    already compiled problem, to share the controller's kernels).
+
+    ``plant.kind = "rk4"``: :class:`~spacempc.sim.plant.RK4Plant` (a
+    :class:`~spacempc.sim.faults.FaultyPlant` when the [faults] section injects anything);
+    ``"mujoco"``: :class:`~spacempc.multibody.mujoco.MujocoPlant`, the model's
+    :class:`~spacempc.multibody.PlanarSystem` (recorded on its OCP by
+    :func:`spacempc.multibody.mujoco.attach`) stepped by MuJoCo, with the same faults."""
     from spacempc.sim.plant import RK4Plant
 
     problem = build_ocp(scenario) if problem is None else problem
     faults = build_faults(scenario)
+    kind = getattr(scenario.plant, "kind", "rk4")
+    if kind == "mujoco":
+        return _mujoco_plant(scenario, problem, faults)
     if faults:
         from spacempc.sim.faults import FaultyPlant
 
@@ -283,6 +291,27 @@ def build_plant(scenario: Scenario, problem=None):
             raise ScenarioError(f"the plant rejected the faults: {e}", key="faults",
                                 source=scenario.source) from e
     return RK4Plant(problem, substeps=scenario.plant.substeps)
+
+
+def _mujoco_plant(scenario: Scenario, problem, faults):
+    """:class:`~spacempc.multibody.mujoco.MujocoPlant` of a multibody model, or a one-line
+    :class:`ScenarioError` naming ``plant.kind`` (no MuJoCo, or not a multibody model)."""
+    src = scenario.source_of("plant.kind")
+    try:
+        from spacempc.multibody import mujoco as mbmj
+
+        mbmj.require_mujoco()
+    except ImportError as e:
+        raise ScenarioError(str(e), key="plant.kind", source=src) from e
+    system = mbmj.system_of(problem)
+    if system is None:
+        raise ScenarioError(
+            f"'mujoco' needs a multibody model (one built with spacempc.multibody.PlanarSystem); "
+            f"model {scenario.model.kind!r} is not one: use 'rk4'", key="plant.kind", source=src)
+    try:
+        return mbmj.MujocoPlant(problem, system, substeps=scenario.plant.substeps, faults=faults)
+    except (KeyError, ValueError, TypeError) as e:
+        raise ScenarioError(f"the MuJoCo plant rejected the scenario: {e}", key="plant.kind", source=src) from e
 
 
 def build_task(scenario: Scenario):

@@ -122,8 +122,13 @@ class ActuatorSection(Section):
 
 class PlantSection(Section):
     SECTION = "plant"
-    DOC = "simulated plant (RK4, inputs held over each sample)"
-    substeps: int = key(1, ge=1, doc="RK4 steps per actuator sub-interval")
+    DOC = "simulated plant (inputs held over each sample)"
+    kind: Literal["rk4", "mujoco"] = key(
+        "rk4", doc="rk4 = the model's own dynamics kernel integrated with RK4; mujoco = the same bodies, "
+                   "joints, grasps, actuators and orbit terms built as a MuJoCo model and stepped by MuJoCo's "
+                   "RK4 (multibody models only; pip install 'spacempc[mujoco]')")
+    substeps: int = key(1, ge=1, doc="integrator steps per actuator sub-interval (RK4 steps; mujoco: the "
+                                     "time step is the sub-interval / substeps)")
 
 
 class SimulationSection(Section):
