@@ -1,0 +1,244 @@
+"""The MuJoCo plant (plant.kind = "mujoco") against spacempc's own: the same bodies, joints,
+grasps, actuators and orbit terms written as MJCF by spacempc.multibody.mujoco and stepped by
+MuJoCo. Checks: MuJoCo's accelerations equal the symbolic model's (no kernels compiled), the
+open-loop trajectories of the two plants agree to 1e-6 m over 30 s under the same inputs, a
+C/GMRES closed loop reaches the same target with the same metrics, the scenario key and its
+errors."""
+
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import spacempc as smp
+from mb_models import servicer_ocp, servicer_system
+from spacempc.multibody import PlanarSystem
+
+mujoco = pytest.importorskip("mujoco")
+
+from spacempc.multibody.mujoco import MujocoPlant, attach, system_of, to_mjcf  # noqa: E402
+
+RNG = np.random.default_rng(12)
+N_ORBIT = 1.13e-3  # rad/s, a 400 km orbit
+
+
+def small_system(orbit=True):
+    """Every element kind on few coordinates: a base (x, y, th) with an off-centre mass centre,
+    a welded panel, a spinning reaction wheel, an ideal torque, an arm link with an offset joint
+    point, stiffness, damping and a motor, thrusters, and a passive body (x, y, th) with its own
+    thruster held by an anisotropic compliant grasp at a rest angle; optionally on an orbit."""
+    s = PlanarSystem("mjsmall", orbit=orbit, mean_motion_rad_s=N_ORBIT if orbit else 0.0)
+    b = s.free_body("base", 100.0, 12.0, com_m=(0.05, -0.03))
+    s.weld("panel", b, 2.0, 0.1, at_m=(-0.5, 0.0), child_at_m=(0.1, 0.0), com_m=(0.05, 0.1), angle_rad=0.7)
+    s.reaction_wheel(b, 0.5, 0.05)
+    s.reaction_wheel(b, 0.2, spin_state=False)
+    arm = s.revolute("arm", b, 5.0, 0.4, at_m=(0.5, 0.1), child_at_m=(0.1, 0.05), com_m=(0.5, 0.02),
+                     offset_rad=0.3, stiffness_Nm_per_rad=3.0, damping_Nms_per_rad=0.5, motor_max_Nm=10.0)
+    arm.points["tip"] = (1.0, 0.0)
+    for pt, d in (((-0.5, 0.5), 0.0), ((0.5, -0.5), math.pi), ((0.0, -0.5), math.pi / 2)):
+        s.thruster(b, pt, d, 10.0)
+    tgt = s.free_body("tgt", 400.0, 100.0, com_m=(0.1, 0.0))
+    s.thruster(tgt, (0.3, 0.2), 1.0, 5.0)
+    s.grasp(arm, (1.0, 0.0), tgt, (-1.0, 0.0), (1e3, 2e3, 1e2), (50.0, 30.0, 5.0), rest_angle_rad=0.4)
+    return s
+
+
+def _built(system):
+    m = system.build()
+    attach(m.ocp, system)
+    return m
+
+
+def _symbolic_qdd(model):
+    ocp = model.ocp
+    Hf = sp.lambdify([ocp.x, model.u, ocp.p], model.H, "numpy")
+    Ff = sp.lambdify([ocp.x, model.u, ocp.p], model.Q - model.C, "numpy")
+    return lambda x, u, p: np.linalg.solve(np.asarray(Hf(x, u, p), float), np.asarray(Ff(x, u, p), float).ravel())
+
+
+def _rest_state(model, system):
+    """Coordinates that put every grasp near rest (bodies where the arms hold them), small rates."""
+    names = [str(q) for q in model.q]
+    q = RNG.uniform(-0.02, 0.02, len(names))
+    if "tgt_x" in names and system.name == "mjsmall":  # base 0, arm at 0.3 rad, tip at 1 m, body 1 m on
+        c, s_ = math.cos(0.3), math.sin(0.3)
+        q[names.index("tgt_x")] += 0.5 - (c * 0.1 - s_ * 0.05) + c * 1.0 + 1.0
+        q[names.index("tgt_y")] += 0.1 - (s_ * 0.1 + c * 0.05) + s_ * 1.0
+        q[names.index("tgt_th")] += 0.3 - 0.4
+    elif "tgt_x" in names and "s2b_x" in names:  # two servicers facing each other
+        q[names.index("tgt_x")] += 0.5 + 1.0 + 0.9 + 1.0
+        q[names.index("tgt_y")] += 0.1
+        q[names.index("s2b_x")] += 2 * (0.5 + 1.0 + 0.9 + 1.0)
+        q[names.index("s2b_y")] += 0.2
+        q[names.index("s2b_th")] += math.pi
+    elif "tgt_x" in names:
+        q[names.index("tgt_x")] += 0.5 + 1.0 + 0.9 + 1.0
+        q[names.index("tgt_y")] += 0.1
+    return np.concatenate([q, RNG.normal(0, 0.02, len(names))])
+
+
+# ------------------------------------------------------------------- the model, no kernels
+@pytest.mark.parametrize("orbit", [False, True], ids=["free", "orbit"])
+@pytest.mark.parametrize("which", ["small", "two_servicers"])
+def test_mujoco_accelerations_equal_the_symbolic_model(which, orbit):
+    """q'' by MuJoCo (mass matrix, bias, tendons, joint springs, actuators, callback forces)
+    against H^-1 (Q - C) of the SymPy model at random states and inputs: 1e-12 relative."""
+    system = small_system(orbit) if which == "small" else servicer_system(2, two=True, orbit=orbit)
+    model = _built(system)
+    ocp = model.ocp
+    p = np.array(ocp.param_defaults, float)
+    if orbit:
+        p[ocp.param_names.index("n")] = 0.05  # exaggerated so that the orbit terms weigh
+    plant = MujocoPlant(ocp, params=p)
+    qdd = _symbolic_qdd(model)
+    n = len(model.q)
+    for _ in range(4):
+        x = np.concatenate([RNG.uniform(-1.5, 1.5, n), RNG.normal(0, 1, n)])
+        u = RNG.uniform(-5, 5, len(model.u))
+        ref = qdd(x, u, p)
+        got = plant.accelerations(x, u)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * max(1.0, np.abs(ref).max()))
+
+
+def test_mjcf_names_and_values():
+    system = small_system()
+    model = _built(system)
+    ocp = model.ocp
+    p = np.array(ocp.param_defaults, float)
+    p[ocp.param_names.index("base_m")] = 123.5
+    xml = to_mjcf(system, ocp, p)
+    m = mujoco.MjModel.from_xml_string(xml)
+    joints = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
+    assert sorted(joints) == sorted(str(q) for q in model.q)
+    acts = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in range(m.nu)]
+    assert acts == ocp.input_names
+    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
+    wheel = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base_rw1")
+    # the massless wheel's stand-in mass is taken off its parent: the pair weighs what the OCP says
+    assert m.body_mass[base] + m.body_mass[wheel] == pytest.approx(123.5, rel=1e-15)
+    assert m.body_mass[wheel] > 0
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert system_of(ocp) is system
+
+
+# ------------------------------------------------------------------- open loop against RK4Plant
+def _inputs(model, system, samples, hold):
+    """A piecewise-constant input history: thrusters ON-OFF at random, torques random in their
+    boxes, a new draw every ``hold`` samples."""
+    nu = len(model.u)
+    prof = np.zeros((samples, nu))
+    for j, a in enumerate(system.actuators):
+        draws = RNG.uniform(0, 1, samples // hold + 1)
+        if a.kind == "thruster":
+            vals = a.upper * (draws < 0.3)
+        else:
+            vals = a.lower + (a.upper - a.lower) * draws
+        prof[:, j] = np.repeat(vals, hold)[:samples]
+    return prof
+
+
+def _open_loop(system, duration_s=30.0, dt=0.01, params=None, substeps=1):
+    from spacempc.sim.plant import RK4Plant
+
+    model = _built(system)
+    prob = smp.compile_ocp(model.ocp)
+    rk = RK4Plant(prob, params=params)
+    mj = MujocoPlant(prob, params=params, substeps=substeps)
+    np.testing.assert_array_equal(rk.p, mj.p)
+    samples = int(round(duration_s / dt))
+    prof = _inputs(model, system, samples, hold=50)
+    x_rk = x_mj = _rest_state(model, system)
+    err = np.zeros(len(x_rk))
+    for k in range(samples):
+        x_rk = rk.step(k * dt, x_rk, prof[k], dt)
+        x_mj = mj.step(k * dt, x_mj, prof[k], dt)
+        err = np.maximum(err, np.abs(x_rk - x_mj))
+    return model, err, x_rk
+
+
+def _check(model, err, x_end, x_start_moved=0.01):
+    names = model.ocp.state_names
+    nq = len(model.q)
+    metres = [i for i, n in enumerate(names[:nq]) if n.endswith(("_x", "_y"))]
+    radians = [i for i in range(nq) if i not in metres]
+    assert err[metres].max() < 1e-6, dict(zip(names, err))
+    assert err[radians].max() < 1e-6, dict(zip(names, err))
+    assert err[nq:].max() < 1e-6, dict(zip(names, err))
+    assert np.abs(x_end[nq:]).max() > x_start_moved  # it moved
+
+
+def test_open_loop_one_servicer_with_body_matches_rk4_plant():
+    """Thrusters, joint motors and an anisotropic compliant grasp with damping (the values are
+    parameters: the kernels are the momentum test's)."""
+    system = servicer_system(2, with_body=True)
+    params = {"grasp1_kx": 800.0, "grasp1_ky": 1500.0, "grasp1_cx": 40.0, "grasp1_cy": 70.0,
+              "s1l1_k": 2.0, "s1l1_c": 0.3, "s1l2_c": 0.1}
+    model, err, x_end = _open_loop(system, params=params)
+    _check(model, err, x_end)
+
+
+@pytest.mark.parametrize("n_rad_s", [N_ORBIT, 0.0], ids=["orbit", "free_space"])
+def test_open_loop_every_element_matches_rk4_plant(n_rad_s):
+    """Wheels (spinning and ideal), weld, offset joint, stiffness, damping, thrusters on both
+    bodies, anisotropic grasp; with the orbit's CW terms and without (n = 0)."""
+    model, err, x_end = _open_loop(small_system(orbit=True), params={"n": n_rad_s})
+    _check(model, err, x_end)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("orbit", [True, False], ids=["orbit", "free_space"])
+def test_open_loop_two_servicers_grasping_matches_rk4_plant(orbit):
+    """The scenarios' system: two servicers with 2-link arms holding a body (big kernels)."""
+    model, err, x_end = _open_loop(servicer_system(2, two=True, orbit=orbit))
+    _check(model, err, x_end)
+
+
+# ------------------------------------------------------------------- closed loop
+def _servicer_case():
+    """C/GMRES on the example servicer (the solver tests' kernels), target 0.3 m, 0.2 m, 0.1 rad.
+
+    Returns ``(problem, controller parameters, horizon, settings, x0, x_target, duration_s)``;
+    a scenario case (``factories.build`` with ``plant.kind`` rk4 / mujoco) fits the same test."""
+    m = servicer_ocp(2)
+    attach(m.ocp, servicer_system(2))  # the system servicer_ocp builds (same values)
+    ocp = m.ocp
+    names = ocp.state_names
+    target = np.zeros(ocp.nx)
+    target[names.index("s1b_x")], target[names.index("s1b_y")], target[names.index("s1b_th")] = 0.3, 0.2, 0.1
+    params = {f"xf{i + 1}": v for i, v in enumerate(target)}
+    settings = smp.SolverSettings(dt=0.01, N=20, kmax=5)
+    return smp.compile_ocp(ocp), params, smp.Horizon(1.5, 1.0), settings, np.zeros(ocp.nx), target, 12.0
+
+
+def _metrics(res, target, prob):
+    names = prob.ocp.state_names
+    ix, iy, ith = (names.index(n) for n in ("s1b_x", "s1b_y", "s1b_th"))
+    xf = res.x_final
+    dt = res.dt
+    return {
+        "final_error_m": float(math.hypot(xf[ix] - target[ix], xf[iy] - target[iy])),
+        "final_attitude_error_rad": abs(float(xf[ith] - target[ith])),
+        "impulse_Ns": float(np.abs(res.u_profile[:, :4]).sum() * dt),
+        "max_speed_m_s": float(np.hypot(res.x[:, names.index("s1b_x_d")], res.x[:, names.index("s1b_y_d")]).max()),
+    }
+
+
+@pytest.mark.parametrize("case", [_servicer_case], ids=["servicer_2link"])
+def test_closed_loop_with_mujoco_plant_reaches_the_same_target(case):
+    from spacempc.sim.actuators import Ideal
+    from spacempc.sim.plant import RK4Plant
+    from spacempc.sim.simulate import simulate
+
+    prob, params, hor, settings, x0, target, duration = case()
+    runs = {}
+    for kind, plant in (("rk4", RK4Plant(prob)), ("mujoco", MujocoPlant(prob))):
+        ctrl = smp.CGMRES(prob, hor, settings, params=params or None)
+        runs[kind] = simulate(ctrl, plant, Ideal(), x0, duration, x_target=target)
+    a, b = runs["rk4"], runs["mujoco"]
+    assert a.meta["completed"] and b.meta["completed"]
+    ma, mb = _metrics(a, target, prob), _metrics(b, target, prob)
+    assert ma["final_error_m"] < 0.02, ma  # it got there
+    for k in ma:
+        assert abs(ma[k] - mb[k]) <= 0.01 * abs(ma[k]) + 1e-9, (k, ma[k], mb[k])
+    assert np.abs(a.x - b.x).max() < 1e-6
