@@ -79,8 +79,10 @@ def _rest_state(model, system):
 
 
 # ------------------------------------------------------------------- the model, no kernels
-@pytest.mark.parametrize("orbit", [False, True], ids=["free", "orbit"])
-@pytest.mark.parametrize("which", ["small", "two_servicers"])
+@pytest.mark.parametrize("which, orbit", [
+    ("small", False), ("small", True), ("two_servicers", True),
+    pytest.param("two_servicers", False, marks=pytest.mark.slow)],  # n = 0 of the orbit case, ~20 s
+    ids=["small-free", "small-orbit", "two_servicers-orbit", "two_servicers-free"])
 def test_mujoco_accelerations_equal_the_symbolic_model(which, orbit):
     """q'' by MuJoCo (mass matrix, bias, tendons, joint springs, actuators, callback forces)
     against H^-1 (Q - C) of the SymPy model at random states and inputs: 1e-12 relative."""

@@ -11,45 +11,13 @@ from mb_models import servicer_system
 
 mujoco = pytest.importorskip("mujoco")
 
+from spacempc.multibody.mujoco import to_mjcf  # noqa: E402
+
 RNG = np.random.default_rng(7)
 
 
-def _mjcf(system):
-    """MJCF of a PlanarSystem (free bodies: slide x, slide y, hinge z; revolute: hinge z)."""
-    children = {}
-    for b in system.bodies:
-        children.setdefault(b.parent.name if b.parent else None, []).append(b)
-
-    def body_xml(b, ind):
-        pos = "0 0 0" if b.parent is None else f"{b.parent_point_m[0]} {b.parent_point_m[1]} 0"
-        out = [f'{ind}<body name="{b.name}" pos="{pos}">']
-        if b.kind == "free":
-            for d in b.dofs:
-                if d == "th":
-                    out.append(f'{ind}  <joint name="{b.name}_th" type="hinge" axis="0 0 1"/>')
-                else:
-                    ax = "1 0 0" if d == "x" else "0 1 0"
-                    out.append(f'{ind}  <joint name="{b.name}_{d}" type="slide" axis="{ax}"/>')
-        elif b.kind == "revolute":
-            assert b.child_point_m == (0.0, 0.0) and b.angle_rad == 0.0
-            out.append(f'{ind}  <joint name="{b.name}_q" type="hinge" axis="0 0 1"/>')
-        m = max(b.mass_kg, 1e-12)
-        out.append(f'{ind}  <inertial pos="{b.com_m[0]} {b.com_m[1]} 0" mass="{m}" '
-                   f'diaginertia="{b.inertia_kgm2} {b.inertia_kgm2} {b.inertia_kgm2}"/>')
-        for c in children.get(b.name, []):
-            out += body_xml(c, ind + "  ")
-        out.append(f"{ind}</body>")
-        return out
-
-    lines = ['<mujoco>', '<option gravity="0 0 0"/>', '<worldbody>']
-    for root in children[None]:
-        lines += body_xml(root, "  ")
-    lines += ['</worldbody>', '</mujoco>']
-    return "\n".join(lines)
-
-
 def _mj(system, model):
-    mj = mujoco.MjModel.from_xml_string(_mjcf(system))
+    mj = mujoco.MjModel.from_xml_string(to_mjcf(system, model.ocp))  # the MuJoCo plant's own writer
     # MuJoCo's dof order must be ours: check by joint names
     names = [mujoco.mj_id2name(mj, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(mj.njnt)]
     assert names == [str(q) for q in model.q]
