@@ -180,10 +180,28 @@ def test_open_loop_one_servicer_with_body_matches_rk4_plant():
     _check(model, err, x_end)
 
 
+def hcw_system():
+    """A free body on the orbit with one thruster: the structure of the HCW test's (its kernels)."""
+    s = PlanarSystem("hcw", orbit=True, mean_motion_rad_s=N_ORBIT)
+    b = s.free_body("b", 50.0, 5.0, com_m=(0.0, 0.0))
+    s.thruster(b, (0.0, 0.0), 0.0, 1.0)
+    return s
+
+
+def test_open_loop_on_the_orbit_matches_rk4_plant():
+    """CW terms on a spinning body with an off-centre mass centre pushed off-centre (values
+    are parameters: the kernels are the HCW test's); n exaggerated tenfold."""
+    params = {"n": 10 * N_ORBIT, "b_cx": 0.2, "b_cy": -0.1, "b_thr1_x": -0.5, "b_thr1_y": 0.3, "b_thr1_dir": 0.4}
+    model, err, x_end = _open_loop(hcw_system(), params=params)
+    _check(model, err, x_end)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("n_rad_s", [N_ORBIT, 0.0], ids=["orbit", "free_space"])
 def test_open_loop_every_element_matches_rk4_plant(n_rad_s):
     """Wheels (spinning and ideal), weld, offset joint, stiffness, damping, thrusters on both
-    bodies, anisotropic grasp; with the orbit's CW terms and without (n = 0)."""
+    bodies, anisotropic grasp; with the orbit's CW terms and without (n = 0). Slow: its kernels
+    take minutes to compile (the accelerations test above checks the same model, fast)."""
     model, err, x_end = _open_loop(small_system(orbit=True), params={"n": n_rad_s})
     _check(model, err, x_end)
 
