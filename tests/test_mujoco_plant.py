@@ -262,3 +262,68 @@ def test_closed_loop_with_mujoco_plant_reaches_the_same_target(case):
     for k in ma:
         assert abs(ma[k] - mb[k]) <= 0.01 * abs(ma[k]) + 1e-9, (k, ma[k], mb[k])
     assert np.abs(a.x - b.x).max() < 1e-6
+
+
+# ------------------------------------------------------------------- the scenario key and its errors
+def test_scenario_key_builds_the_mujoco_plant_for_a_multibody_model():
+    from spacempc import config, factories
+
+    system = small_system()
+    model = _built(system)
+    scenario = config.load("direct", ["plant.kind=mujoco", "plant.substeps=3"])
+    plant = factories.build_plant(scenario, model.ocp)
+    assert isinstance(plant, MujocoPlant) and plant.kind == "mujoco" and plant.substeps == 3
+    x = _rest_state(model, system)
+    x1 = plant.step(0.0, x, np.zeros((2, plant.nu)), 0.01)
+    assert plant.model.opt.timestep == pytest.approx(0.01 / 2 / 3, rel=1e-15)  # divides each segment
+    assert x1.shape == x.shape and np.all(np.isfinite(x1))
+
+
+def test_non_multibody_model_is_refused_in_one_line_naming_the_key():
+    from spacempc import config, factories
+    from spacempc.config.errors import ScenarioError
+    from spacempc.models import rigid_body
+
+    scenario = config.load("direct", ["plant.kind=mujoco"])
+    with pytest.raises(ScenarioError, match=r"plant\.kind.*multibody model.*'rigid'") as e:
+        factories.build_plant(scenario, rigid_body())
+    assert "\n" not in str(e.value)
+    with pytest.raises(ValueError, match="problem: expected an OCP built with spacempc.multibody.PlanarSystem"):
+        MujocoPlant(rigid_body())
+    other = small_system().build().ocp
+    with pytest.raises(ValueError, match="problem: expected the states of system"):
+        attach(other, hcw_system())
+
+
+def test_missing_mujoco_is_one_line_naming_the_extra(monkeypatch, capsys, tmp_path):
+    import sys
+
+    from spacempc import config, factories
+    from spacempc.cli import main
+    from spacempc.config.errors import ScenarioError
+
+    model = _built(hcw_system())
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(ImportError, match=r"pip install 'spacempc\[mujoco\]'"):
+        MujocoPlant(model.ocp)
+    with pytest.raises(ScenarioError, match=r"plant\.kind.*spacempc\[mujoco\]"):
+        factories.build_plant(config.load("direct", ["plant.kind=mujoco"]), model.ocp)
+    monkeypatch.setattr(factories, "build_controller", lambda scenario, ocp=None: None)  # no kernels needed
+    rc = main(["run", "direct", "--set", "plant.kind=mujoco", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc != 0 and err.count("\n") == 1 and "spacempc[mujoco]" in err and "Traceback" not in err
+
+
+def test_parameter_faults_and_overrides_reach_the_mjcf():
+    from spacempc.sim.faults import MeasurementNoise, ParameterMismatch
+
+    system = small_system()
+    model = _built(system)
+    plant = MujocoPlant(model.ocp, params={"grasp1_kx": 900.0},
+                        faults=[ParameterMismatch(scale={"tgt_m": 1.1}), MeasurementNoise([0.0] * model.ocp.nx)])
+    tgt = mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, "tgt")
+    assert plant.model.body_mass[tgt] == pytest.approx(440.0, rel=1e-15)
+    assert plant.p[model.ocp.param_names.index("grasp1_kx")] == 900.0
+    assert plant.p_model[model.ocp.param_names.index("tgt_m")] == 400.0
+    x = _rest_state(model, system)
+    np.testing.assert_array_equal(plant.measure(0.0, x), x)
