@@ -44,6 +44,31 @@ def small_system(orbit=True):
     return s
 
 
+def chain_1d():
+    """The paper's chain by the multibody front end (1-D: ``dofs="x"``), as
+    tests/test_multibody_reproduce.py builds it (same OCP, same kernels). Returns the system
+    and its model."""
+    s = PlanarSystem("chain_mb")
+    bodies = [s.free_body(nm, mass_kg=mk, inertia_kgm2=1.0, dofs="x")
+              for nm, mk in (("s1", 90.0), ("tgt", 400.0), ("s3", 90.0))]
+    for a, b in zip(bodies[:-1], bodies[1:]):
+        s.grasp(a, (-1.5, 0.0), b, (0.0, 0.0), stiffness=(10.0, 0.0, 0.0), damping=(1000.0, 0.0, 0.0))
+    s.thruster(bodies[0], (0.0, 0.0), 0.0, 50.0)
+    s.thruster(bodies[2], (0.0, 0.0), math.pi, 50.0)
+    m = s.build()
+    ocp = m.ocp
+    perm = [0, 2, 4, 1, 3, 5]
+    Q = np.array([4e3, 1e5, 4e3, 1e5, 4e3, 1e5])[perm]
+    xt = np.array([26.5, 0.0, 25.0, 0.0, 23.5, 0.0])[perm]
+    pos = m.q
+    w = ocp.param("w_gap", 200.0, units="1/m^2")
+    gap = ocp.param("gap", 1.5, units="m")
+    extra = sum(w * (pos[i] - pos[i + 1] - gap) ** 2 for i in range(2))
+    m.tracking_cost(x_target=list(xt), Q=list(Q), R=[1.0, 1.0], g1=10.0, extra=extra)
+    attach(ocp, s)
+    return s, m
+
+
 def _built(system):
     m = system.build()
     attach(m.ocp, system)
@@ -61,7 +86,9 @@ def _rest_state(model, system):
     """Coordinates that put every grasp near rest (bodies where the arms hold them), small rates."""
     names = [str(q) for q in model.q]
     q = RNG.uniform(-0.02, 0.02, len(names))
-    if "tgt_x" in names and system.name == "mjsmall":  # base 0, arm at 0.3 rad, tip at 1 m, body 1 m on
+    if system.name == "chain_mb":  # the paper's chain at rest: 1.5 m gaps
+        q += np.array([1.5, 0.0, -1.5])
+    elif "tgt_x" in names and system.name == "mjsmall":  # base 0, arm at 0.3 rad, tip at 1 m, body 1 m on
         c, s_ = math.cos(0.3), math.sin(0.3)
         q[names.index("tgt_x")] += 0.5 - (c * 0.1 - s_ * 0.05) + c * 1.0 + 1.0
         q[names.index("tgt_y")] += 0.1 - (s_ * 0.1 + c * 0.05) + s_ * 1.0
@@ -80,14 +107,17 @@ def _rest_state(model, system):
 
 # ------------------------------------------------------------------- the model, no kernels
 @pytest.mark.parametrize("which, orbit", [
-    ("small", False), ("small", True), ("two_servicers", True),
+    ("small", False), ("small", True), ("two_servicers", True), ("chain_1d", False),
     pytest.param("two_servicers", False, marks=pytest.mark.slow)],  # n = 0 of the orbit case, ~20 s
-    ids=["small-free", "small-orbit", "two_servicers-orbit", "two_servicers-free"])
+    ids=["small-free", "small-orbit", "two_servicers-orbit", "chain_1d", "two_servicers-free"])
 def test_mujoco_accelerations_equal_the_symbolic_model(which, orbit):
     """q'' by MuJoCo (mass matrix, bias, tendons, joint springs, actuators, callback forces)
     against H^-1 (Q - C) of the SymPy model at random states and inputs: 1e-12 relative."""
-    system = small_system(orbit) if which == "small" else servicer_system(2, two=True, orbit=orbit)
-    model = _built(system)
+    if which == "chain_1d":
+        system, model = chain_1d()
+    else:
+        system = small_system(orbit) if which == "small" else servicer_system(2, two=True, orbit=orbit)
+        model = _built(system)
     ocp = model.ocp
     p = np.array(ocp.param_defaults, float)
     if orbit:
@@ -140,10 +170,10 @@ def _inputs(model, system, samples, hold):
     return prof
 
 
-def _open_loop(system, duration_s=30.0, dt=0.01, params=None, substeps=1):
+def _open_loop(system, duration_s=30.0, dt=0.01, params=None, substeps=1, model=None):
     from spacempc.sim.plant import RK4Plant
 
-    model = _built(system)
+    model = _built(system) if model is None else model
     prob = smp.compile_ocp(model.ocp)
     rk = RK4Plant(prob, params=params)
     mj = MujocoPlant(prob, params=params, substeps=substeps)
@@ -194,6 +224,13 @@ def test_open_loop_on_the_orbit_matches_rk4_plant():
     params = {"n": 10 * N_ORBIT, "b_cx": 0.2, "b_cy": -0.1, "b_thr1_x": -0.5, "b_thr1_y": 0.3, "b_thr1_dir": 0.4}
     model, err, x_end = _open_loop(hcw_system(), params=params)
     _check(model, err, x_end)
+
+
+def test_open_loop_1d_chain_matches_rk4_plant():
+    """The paper's chain written with the multibody front end (slide joints only)."""
+    system, model = chain_1d()
+    model_, err, x_end = _open_loop(system, model=model)
+    _check(model_, err, x_end)
 
 
 @pytest.mark.slow
@@ -327,3 +364,42 @@ def test_parameter_faults_and_overrides_reach_the_mjcf():
     assert plant.p_model[model.ocp.param_names.index("tgt_m")] == 400.0
     x = _rest_state(model, system)
     np.testing.assert_array_equal(plant.measure(0.0, x), x)
+
+
+# ------------------------------------------------------------------- closed loop, per scenario
+#: The planar scenarios (issue 12) where they exist: each runs with plant.kind = rk4 and mujoco.
+PLANAR_SCENARIOS = ("planar_direct", "planar_cooperative", "planar_cooperative_free")
+_TIMING = ("update_time", "wall", "_s_per_", "elapsed")
+
+
+def _available(names):
+    from spacempc import config
+
+    have = set(config.list_builtin())
+    return [n for n in names if n in have]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", _available(PLANAR_SCENARIOS))
+def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
+    """The scenario's own run (its actuator, duration, supervisor) with each plant: the same
+    target reached, every metric within 1 % (timings excepted)."""
+    from spacempc import config, factories
+
+    out = {}
+    for kind in ("rk4", "mujoco"):
+        built = factories.build(config.load(scenario, [f"plant.kind={kind}"]))
+        assert getattr(built.plant, "kind", "rk4") == kind or kind == "rk4"
+        res = built.simulate()
+        assert res.meta["completed"], res.meta["status"]
+        out[kind] = dict(res.metrics(built.task))
+    a, b = out["rk4"], out["mujoco"]
+    assert a.get("final_error_m", 1.0) < 0.1, a
+    for k, va in a.items():
+        if any(s in k for s in _TIMING) or isinstance(va, (str, dict, list)) or va is None:
+            continue
+        vb = b[k]
+        if isinstance(va, bool):
+            assert va == vb, (k, va, vb)
+        else:
+            assert abs(float(va) - float(vb)) <= 0.01 * abs(float(va)) + 1e-6, (k, va, vb)
