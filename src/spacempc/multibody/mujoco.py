@@ -423,21 +423,37 @@ class _Engine:
     def state(self):
         return np.concatenate([self.d.qpos[self.qadr], self.d.qvel[self.dadr]])
 
-    def step(self, t, x, prof, dt_seg, substeps):
+    def _run(self, fn):
+        """``fn()`` with this model's passive callback installed (the previous one restored)."""
         mj = self.mujoco
-        self.set_state(t, x)
-        self.m.opt.timestep = dt_seg / substeps
+        if not self.needs_callback:
+            return fn()
         prev = mj.get_mjcb_passive()
-        if self.needs_callback:
-            mj.set_mjcb_passive(self.passive)
+        mj.set_mjcb_passive(self.passive)
         try:
-            for row in prof:
-                self.d.ctrl[:] = row
-                mj.mj_step(self.m, self.d, nstep=substeps)
+            return fn()
         finally:
-            if self.needs_callback:
-                mj.set_mjcb_passive(prev)
+            mj.set_mjcb_passive(prev)
+
+    def step(self, t, x, prof, dt_seg, substeps):
+        mj, m, d = self.mujoco, self.m, self.d
+        self.set_state(t, x)
+        m.opt.timestep = dt_seg / substeps
+
+        def run():
+            for row in prof:
+                d.ctrl[:] = row
+                mj.mj_step(m, d, nstep=substeps)
+
+        self._run(run)
         return self.state()
+
+    def accelerations(self, x, u):
+        self.set_state(0.0, x)
+        self.d.ctrl[:] = u
+        self._run(lambda: self.mujoco.mj_forward(self.m, self.d))
+        return self.d.qacc[self.dadr].copy()
+
 
 # ---------------------------------------------------------------------------------- the plant
 def _param_vector(problem, params) -> np.ndarray:
@@ -605,19 +621,8 @@ class MujocoPlant:
         x = np.ascontiguousarray(x, dtype=float)
         if x.shape != (self.nx,):
             raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
-        e = self._engine
-        e.set_state(0.0, x)
-        e.d.ctrl[:] = 0.0 if u is None else np.asarray(u, dtype=float).reshape(self.nu)
-        mj = e.mujoco
-        prev = mj.get_mjcb_passive()
-        if e.needs_callback:
-            mj.set_mjcb_passive(e.passive)
-        try:
-            mj.mj_forward(e.m, e.d)
-        finally:
-            if e.needs_callback:
-                mj.set_mjcb_passive(prev)
-        return e.d.qacc[e.dadr].copy()
+        u = np.zeros(self.nu) if u is None else np.asarray(u, dtype=float).reshape(self.nu)
+        return self._engine.accelerations(x, u)
 
     def _check_profile(self, profile, name: str) -> np.ndarray:
         prof = np.asarray(profile, dtype=float)
