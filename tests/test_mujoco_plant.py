@@ -12,7 +12,7 @@ import pytest
 import sympy as sp
 
 import spacempc as smp
-from mb_models import servicer_ocp, servicer_system
+from mb_models import servicer_system
 from spacempc.multibody import PlanarSystem
 
 mujoco = pytest.importorskip("mujoco")
@@ -252,53 +252,55 @@ def test_open_loop_two_servicers_grasping_matches_rk4_plant(orbit):
 
 
 # ------------------------------------------------------------------- closed loop
-def _servicer_case():
-    """C/GMRES on the example servicer (the solver tests' kernels), target 0.3 m, 0.2 m, 0.1 rad.
+def _rigid_case():
+    """The paper's rigid stack by the multibody front end (the reproduce test's OCP and kernels),
+    C/GMRES with the paper's settings, 25 m in 30 s; ideal and ON-OFF (5 N deadband) thrusters.
 
-    Returns ``(problem, controller parameters, horizon, settings, x0, x_target, duration_s)``;
-    a scenario case (``factories.build`` with ``plant.kind`` rk4 / mujoco) fits the same test."""
-    m = servicer_ocp(2)
-    attach(m.ocp, servicer_system(2))  # the system servicer_ocp builds (same values)
-    ocp = m.ocp
-    names = ocp.state_names
-    target = np.zeros(ocp.nx)
-    target[names.index("s1b_x")], target[names.index("s1b_y")], target[names.index("s1b_th")] = 0.3, 0.2, 0.1
-    params = {f"xf{i + 1}": v for i, v in enumerate(target)}
-    settings = smp.SolverSettings(dt=0.01, N=20, kmax=5)
-    return smp.compile_ocp(ocp), params, smp.Horizon(1.5, 1.0), settings, np.zeros(ocp.nx), target, 12.0
+    Returns ``(problem, controller parameters, horizon, settings, x0, x_target, duration_s,
+    actuators, passive index)``; a case for another model fits the same test."""
+    from spacempc.sim.actuators import Ideal, OnOffDeadband
 
-
-def _metrics(res, target, prob):
-    names = prob.ocp.state_names
-    ix, iy, ith = (names.index(n) for n in ("s1b_x", "s1b_y", "s1b_th"))
-    xf = res.x_final
-    dt = res.dt
-    return {
-        "final_error_m": float(math.hypot(xf[ix] - target[ix], xf[iy] - target[iy])),
-        "final_attitude_error_rad": abs(float(xf[ith] - target[ith])),
-        "impulse_Ns": float(np.abs(res.u_profile[:, :4]).sum() * dt),
-        "max_speed_m_s": float(np.hypot(res.x[:, names.index("s1b_x_d")], res.x[:, names.index("s1b_y_d")]).max()),
-    }
+    s = PlanarSystem("rigid_mb")
+    b = s.free_body("stack", mass_kg=90.0, inertia_kgm2=1.0, dofs="x")
+    s.thruster(b, (0.0, 0.0), 0.0, 50.0)
+    s.thruster(b, (0.0, 0.0), math.pi, 50.0)
+    m = s.build()
+    m.tracking_cost(x_target=[25.0, 0.0], Q=[900.0, 5e3], R=[1.0, 1.0], g1=1.0)
+    attach(m.ocp, s)
+    actuators = {"ideal": Ideal, "onoff": lambda: OnOffDeadband(u_max=50.0, deadband=5.0, directions=(1, 1))}
+    return (smp.compile_ocp(m.ocp), None, smp.Horizon(3.0, 1.0), smp.SolverSettings(dt=0.01, N=50, kmax=5, h=1e-6),
+            np.zeros(2), np.array([25.0, 0.0]), 30.0, actuators, 0)
 
 
-@pytest.mark.parametrize("case", [_servicer_case], ids=["servicer_2link"])
+CLOSED_LOOP_METRICS = ("final_error_m", "settling_time_s", "overshoot_m", "final_speed_mps", "impulse_Ns", "firings")
+
+
+@pytest.mark.parametrize("case", [_rigid_case], ids=["rigid_1d"])
 def test_closed_loop_with_mujoco_plant_reaches_the_same_target(case):
-    from spacempc.sim.actuators import Ideal
+    """C/GMRES with each plant: the same target reached, the metrics within 1 %, the
+    trajectories apart by no more than the loop's own sensitivity to a 1e-14 m change of x0
+    (measured here, with the RK4 plant) or 1e-6 m."""
     from spacempc.sim.plant import RK4Plant
     from spacempc.sim.simulate import simulate
 
-    prob, params, hor, settings, x0, target, duration = case()
-    runs = {}
-    for kind, plant in (("rk4", RK4Plant(prob)), ("mujoco", MujocoPlant(prob))):
-        ctrl = smp.CGMRES(prob, hor, settings, params=params or None)
-        runs[kind] = simulate(ctrl, plant, Ideal(), x0, duration, x_target=target)
-    a, b = runs["rk4"], runs["mujoco"]
-    assert a.meta["completed"] and b.meta["completed"]
-    ma, mb = _metrics(a, target, prob), _metrics(b, target, prob)
-    assert ma["final_error_m"] < 0.02, ma  # it got there
-    for k in ma:
-        assert abs(ma[k] - mb[k]) <= 0.01 * abs(ma[k]) + 1e-9, (k, ma[k], mb[k])
-    assert np.abs(a.x - b.x).max() < 1e-6
+    prob, params, hor, settings, x0, target, duration, actuators, ip = case()
+    x0p = x0.copy()
+    x0p[ip] += 1e-14
+    for act_name, act in actuators.items():
+        runs = {}
+        for kind, plant, start in (("rk4", RK4Plant(prob), x0), ("mujoco", MujocoPlant(prob), x0),
+                                   ("rk4_perturbed", RK4Plant(prob), x0p)):
+            ctrl = smp.CGMRES(prob, hor, settings, params=params)
+            runs[kind] = simulate(ctrl, plant, act(), start, duration, x_target=target)
+            assert runs[kind].meta["completed"], (act_name, kind, runs[kind].meta["status"])
+        met = {k: r.metrics(passive_index=ip, target_m=float(target[ip])) for k, r in runs.items()}
+        a, b = met["rk4"], met["mujoco"]
+        assert a["final_error_m"] < 0.2 and a["settling_time_s"] is not None, (act_name, dict(a))
+        assert a["target_reached"] == b["target_reached"]
+        for k in CLOSED_LOOP_METRICS:
+            assert abs(a[k] - b[k]) <= 0.01 * abs(a[k]) + 1e-9, (act_name, k, a[k], b[k])
+        floor = np.abs(runs["rk4"].x - runs["rk4_perturbed"].x).max()
+        assert np.abs(runs["rk4"].x - runs["mujoco"].x).max() <= max(1e-6, 10 * floor), act_name
 
 
 # ------------------------------------------------------------------- the scenario key and its errors
