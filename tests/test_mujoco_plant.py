@@ -195,7 +195,7 @@ def _check(model, err, x_end, x_start_moved=0.01):
     metres = [i for i, n in enumerate(names[:nq]) if n.endswith(("_x", "_y"))]
     radians = [i for i in range(nq) if i not in metres]
     assert err[metres].max() < 1e-6, dict(zip(names, err))
-    assert err[radians].max() < 1e-6, dict(zip(names, err))
+    assert not radians or err[radians].max() < 1e-6, dict(zip(names, err))
     assert err[nq:].max() < 1e-6, dict(zip(names, err))
     assert np.abs(x_end[nq:]).max() > x_start_moved  # it moved
 
