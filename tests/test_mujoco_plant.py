@@ -385,23 +385,32 @@ def _available(names):
 @pytest.mark.parametrize("scenario", _available(PLANAR_SCENARIOS))
 def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     """The scenario's own run (its actuator, duration, supervisor) with each plant: the same
-    target reached, every metric within 1 % (timings excepted)."""
+    target reached, every metric (timings excepted) within 1 % or within the loop's own
+    sensitivity, measured as the change a 1e-12 m change of x0 makes with the RK4 plant (on
+    planar_direct that alone moves the impulse by 2 %: docs/decisions.md)."""
     from spacempc import config, factories
 
+    x0 = list(config.load(scenario).task.x0)
+    x0[0] += 1e-12
     out = {}
-    for kind in ("rk4", "mujoco"):
-        built = factories.build(config.load(scenario, [f"plant.kind={kind}"]))
-        assert getattr(built.plant, "kind", "rk4") == kind or kind == "rk4"
+    for tag, over in (("rk4", ["plant.kind=rk4"]), ("mujoco", ["plant.kind=mujoco"]),
+                      ("rk4_perturbed", ["plant.kind=rk4", f"task.x0={x0!r}"])):
+        built = factories.build(config.load(scenario, over))
+        assert getattr(built.plant, "kind", "rk4") == ("mujoco" if tag == "mujoco" else "rk4")
         res = built.simulate()
         assert res.meta["completed"], res.meta["status"]
-        out[kind] = dict(res.metrics(built.task))
-    a, b = out["rk4"], out["mujoco"]
-    assert a.get("final_error_m", 1.0) < 0.1, a
+        out[tag] = dict(res.metrics(built.task))
+    a, b, c = out["rk4"], out["mujoco"], out["rk4_perturbed"]
+    assert a.get("target_reached") and b.get("target_reached"), (a, b)
     for k, va in a.items():
-        if any(s in k for s in _TIMING) or isinstance(va, (str, dict, list)) or va is None:
+        if any(s_ in k for s_ in _TIMING) or isinstance(va, (str, dict, list)) or va is None:
             continue
-        vb = b[k]
+        vb, vc = b[k], c[k]
         if isinstance(va, bool):
-            assert va == vb, (k, va, vb)
+            assert va == vb or va != vc, (k, va, vb, vc)  # a flag may flip where the loop's own does
+        elif vb is None:
+            assert vc is None, (k, va, vb, vc)
         else:
-            assert abs(float(va) - float(vb)) <= 0.01 * abs(float(va)) + 1e-6, (k, va, vb)
+            spread = 0.0 if vc is None else 2.0 * abs(float(va) - float(vc))
+            tol = max(0.01 * abs(float(va)), spread) + 1e-6
+            assert abs(float(va) - float(vb)) <= tol, (k, va, vb, vc)
