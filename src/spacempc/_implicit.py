@@ -14,29 +14,504 @@ whose structural zeros, e.g. between separate bodies, are skipped) and solves:
   derivative of ``R`` at fixed ``a``) and ``dnu = M^-1 d(Hh_a)`` (at fixed ``nu``), then
   ``d(Hh_x)`` and ``d(Hh_z)`` along ``(dt, dx, dz, dl, da, dnu)``.
 
-All symbolic derivatives come from SymPy; one common-subexpression elimination covers a whole
-kernel and its pieces are scheduled around the solves that they depend on. Jacobian kernels
-(``fx``, ``hxx``, ``huu`` ...) are the directional kernels applied to unit vectors.
+Derivation runs on SymPy's input (the OCP's expressions) converted to SymEngine (a C++ core with
+the same algebra): differentiation and common-subexpression elimination there are one to two
+orders of magnitude faster than in SymPy, which made the derivation of a two-servicer system
+take minutes. One common-subexpression elimination covers a whole kernel and its pieces are
+scheduled around the solves that they depend on. Jacobian kernels (``fx``, ``hxx``, ``huu`` ...)
+are the directional kernels applied to unit vectors.
+
+Transcendentals: every ``sin``/``cos`` whose argument is a linear form of states and parameters
+(the angles of planar bodies, ``th + q1 + off1``, thruster directions ``th + dir``) is rewritten
+through the angle-sum identities from one ``sin``/``cos`` pair per *angle atom* (a group of
+symbols that always appear together with the same coefficients, e.g. ``q1 + off1``), computed
+by a polynomial ``sincos`` (:data:`SINCOS_SOURCE`, accurate to about one unit in the last
+place). A two-link servicer's dynamics kernel needs 7 pairs instead of 28 library calls.
+
+The large implicit kernels are compiled as separate functions (no ``inline="always"``): a call
+costs a few nanoseconds next to their hundreds, and inlining them into each solver loop that
+calls them made numba compile every copy again.
 """
 
 from __future__ import annotations
 
-import sympy as sp
+import math
 
-__all__ = ["derive_implicit"]
+import sympy as sp
+import symengine as se
+
+__all__ = ["derive_implicit", "SINCOS_SOURCE"]
+
+
+def _sincos_constants():
+    """pi/2 split in three parts (the first two with 33 significant bits, so that their
+    products with a quadrant number below 2**20 are exact), 2/pi, and the Taylor coefficients
+    of sin and cos on [-pi/4, pi/4] (truncation error below 1e-19)."""
+    import mpmath
+
+    with mpmath.workprec(256):
+        parts = []
+        rest = mpmath.pi / 2
+        for _ in range(2):
+            m, e = math.frexp(float(rest))
+            v = math.ldexp(math.floor(m * 2.0**33), e - 33)
+            parts.append(v)
+            rest = rest - mpmath.mpf(v)
+        parts.append(float(rest))
+        two_over_pi = float(2 / mpmath.pi)
+    s_coef = [(-1) ** k / math.factorial(2 * k + 1) for k in range(1, 9)]
+    c_coef = [(-1) ** k / math.factorial(2 * k) for k in range(1, 9)]
+    return tuple(parts), two_over_pi, s_coef, c_coef
+
+
+_SINCOS_CONST = _sincos_constants()
+
+
+def _sincos_source() -> str:
+    """``_sincos(a) -> (sin a, cos a)``: Cody-Waite reduction by pi/2 and Taylor polynomials on
+    [-pi/4, pi/4] (:func:`_sincos_constants`); the library functions beyond |a| = 1e5 rad."""
+    parts, two_over_pi, s_coef, c_coef = _SINCOS_CONST
+
+    def horner(coefs):
+        out = repr(coefs[-1])
+        for c in reversed(coefs[:-1]):
+            out = f"{c!r} + z * ({out})"
+        return out
+
+    return f'''
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _sincos(a):
+    """(sin a, cos a), to about one unit in the last place (see spacempc._implicit)."""
+    if not abs(a) < 1e5:
+        return math.sin(a), math.cos(a)
+    k = math.floor(a * {two_over_pi!r} + 0.5)
+    r = ((a - k * {parts[0]!r}) - k * {parts[1]!r}) - k * {parts[2]!r}
+    z = r * r
+    s = r + r * z * ({horner(s_coef)})
+    c = 1.0 + z * ({horner(c_coef)})
+    q = int(k) & 3
+    if q == 0:
+        return s, c
+    if q == 1:
+        return c, -s
+    if q == 2:
+        return -s, -c
+    return -c, s
+
+'''
+
+
+SINCOS_SOURCE = _sincos_source()
+
+
+# ---------------------------------------------------------------------------------- printing
+_FUNCS = {"sin", "cos", "tan", "asin", "acos", "atan", "sinh", "cosh", "tanh", "log"}
+
+
+def _num(v) -> str:
+    return repr(float(v))
+
+
+def _pr(e) -> str:
+    """Python/numba source of a SymEngine expression (the conventions of codegen._Printer:
+    float literals, integer powers 2-4 as products, ``math.*`` functions)."""
+    if isinstance(e, se.Symbol):
+        return e.name
+    if e.is_Number:
+        return _num(e)
+    cls = type(e).__name__
+    if cls == "Add":
+        out = ""
+        for k, a in enumerate(e.args):
+            neg, body = _signed(a)
+            if k == 0:
+                out = f"-{body}" if neg else body
+            else:
+                out += f" - {body}" if neg else f" + {body}"
+        return out
+    if cls == "Mul":
+        neg, body = _signed(e)
+        return f"-{body}" if neg else body
+    if cls == "Pow":
+        b, x = e.args
+        if b == se.E:
+            return f"math.exp({_pr(x)})"
+        if x.is_Integer and 1 < abs(int(x)) <= 4:
+            prod = "*".join([_paren(b)] * abs(int(x)))
+            return f"(1.0/({prod}))" if int(x) < 0 else f"({prod})"
+        if x == se.Rational(1, 2):
+            return f"math.sqrt({_pr(b)})"
+        if x == se.Rational(-1, 2):
+            return f"(1.0/math.sqrt({_pr(b)}))"
+        if x == -1:
+            return f"(1.0/{_paren(b)})"
+        return f"{_paren(b)}**{_paren(x)}"
+    if cls in _FUNCS and len(e.args) == 1:
+        return f"math.{cls}({_pr(e.args[0])})"
+    # anything else (Abs, Piecewise, atan2, ...): SymPy's printer of codegen
+    from .codegen import _Printer
+
+    return _Printer({"fully_qualified_modules": True}).doprint(sp.sympify(e))
+
+
+def _paren(e) -> str:
+    if isinstance(e, se.Symbol) or (e.is_Number and float(e) >= 0):
+        return _pr(e)
+    cls = type(e).__name__
+    if cls == "Pow" or cls in _FUNCS:
+        s = _pr(e)
+        return s if not s.startswith("-") else f"({s})"
+    return f"({_pr(e)})"
+
+
+def _signed(e) -> tuple[bool, str]:
+    """``(negative, source of |e|)`` for a term of a sum."""
+    if e.is_Number:
+        v = float(e)
+        return v < 0, _num(abs(v))
+    if type(e).__name__ != "Mul":
+        return False, _paren(e) if type(e).__name__ == "Add" else _pr(e)
+    args = list(e.args)
+    neg = False
+    if args[0].is_Number:
+        v = float(args[0])
+        neg = v < 0
+        if abs(v) == 1.0:
+            args = args[1:]
+        else:
+            args = [abs(args[0])] + args[1:]
+    return neg, "*".join(_paren(a) for a in args)
+
+
+# ---------------------------------------------------------------------------------- transcendentals
+def _linear_form(g):
+    """``{symbol: coefficient}`` and the constant of a linear argument, or ``None``."""
+    g = se.expand(g)
+    terms = g.args if type(g).__name__ == "Add" else (g,)
+    coef: dict = {}
+    const = 0.0
+    for t in terms:
+        if not t.free_symbols:
+            const += float(t)
+        elif isinstance(t, se.Symbol):
+            coef[t] = coef.get(t, 0.0) + 1.0
+        elif (type(t).__name__ == "Mul" and len(t.args) == 2 and t.args[0].is_Number
+              and isinstance(t.args[1], se.Symbol)):
+            coef[t.args[1]] = coef.get(t.args[1], 0.0) + float(t.args[0])
+        else:
+            return None
+    return coef, const
+
+
+def _trig_rewrite(flat: list, ind: str, prefix: str = "_t"):
+    """Rewrite the ``sin``/``cos`` of linear arguments in ``flat`` through angle atoms.
+
+    Returns ``(flat', lines)``: the expressions with each ``sin(g)``/``cos(g)`` replaced by a
+    symbol, and the lines computing those symbols (one ``_sincos`` per atom, then four
+    multiplications and two additions per composed angle)."""
+    fns = set()
+    for e in flat:
+        fns |= e.atoms(se.sin, se.cos)
+    if not fns:
+        return flat, []
+    args = sorted({f.args[0] for f in fns}, key=str)
+    forms = {}
+    for g in args:
+        lf = _linear_form(g)
+        if lf is not None and lf[0]:
+            forms[g] = lf
+    if not forms:
+        return flat, []
+    order = list(forms)
+    syms = sorted({s for c, _ in forms.values() for s in c}, key=str)
+    groups: dict = {}
+    for s in syms:
+        col = tuple(forms[g][0].get(s, 0.0) for g in order)
+        groups.setdefault(col, []).append(s)
+    atoms = []  # (expression, column)
+    for col, members in groups.items():
+        # scale so that the atom's coefficient is 1 where it first appears
+        first = next(c for c in col if c != 0)
+        atoms.append((members, first, tuple(c / first for c in col)))
+    lines: list[str] = []
+    direct = {}  # arguments that are no integer combination of atoms: their own sincos
+    vecs = {}
+    for k, g in enumerate(order):
+        v = tuple(a[2][k] for a in atoms)
+        if all(float(c).is_integer() for c in v):
+            vecs[g] = tuple(int(c) for c in v)
+        else:
+            direct[g] = None
+    names: dict = {}
+    count = [0]
+
+    def new():
+        count[0] += 1
+        return f"{prefix}s{count[0]}", f"{prefix}c{count[0]}"
+
+    def atom_pair(i):
+        key = ("atom", i)
+        if key not in names:
+            members, first, _ = atoms[i]
+            arg = se.Add(*members) * first
+            s, c = new()
+            lines.append(f"{ind}{s}, {c} = _sincos({_pr(arg)})")
+            names[key] = (s, c)
+        return names[key]
+
+    def canon(v):
+        for c in v:
+            if c != 0:
+                return (v, 1) if c > 0 else (tuple(-x for x in v), -1)
+        return v, 1
+
+    def pair(v):
+        """(sin, cos) names of the canonical vector ``v`` (first nonzero entry > 0)."""
+        if v in names:
+            return names[v]
+        nz = [i for i, c in enumerate(v) if c != 0]
+        if len(nz) == 1 and v[nz[0]] == 1:
+            names[v] = atom_pair(nz[0])
+            return names[v]
+        cands = []
+        for i in reversed(nz):
+            w = list(v)
+            w[i] -= 1 if v[i] > 0 else -1
+            cands.append((i,) + canon(tuple(w)))
+        i, wc, sg = next((cd for cd in cands if cd[1] in names), cands[0])
+        sw, cw = pair(wc)
+        sa, ca = atom_pair(i)
+        e = 1 if v[i] > 0 else -1
+        s, c = new()
+        # v = w + e a_i, w = sg wc: sin v = sg sw ca + e cw sa; cos v = cw ca - sg e sw sa
+        lines.append(f"{ind}{s} = {'-' if sg < 0 else ''}{sw} * {ca} {'+' if e > 0 else '-'} {cw} * {sa}")
+        lines.append(f"{ind}{c} = {cw} * {ca} {'-' if sg * e > 0 else '+'} {sw} * {sa}")
+        names[v] = (s, c)
+        return names[v]
+
+    rep = {}
+    for g in order:
+        const = forms[g][1]
+        if g in direct:
+            s, c = new()
+            lines.append(f"{ind}{s}, {c} = _sincos({_pr(g)})")
+            S, C = se.Symbol(s), se.Symbol(c)
+        else:
+            v, sg = canon(vecs[g])
+            s, c = pair(v)
+            S, C = se.Symbol(s) * sg, se.Symbol(c)
+            if const != 0.0:
+                # sin(w + c0) = S cos c0 + C sin c0; cos(w + c0) = C cos c0 - S sin c0
+                q = const / (math.pi / 2)
+                if abs(q - round(q)) < 1e-15 * max(1.0, abs(q)):
+                    for _ in range(int(round(q)) % 4):
+                        S, C = C, -S
+                else:
+                    sc0, cc0 = math.sin(const), math.cos(const)
+                    S, C = S * cc0 + C * sc0, C * cc0 - S * sc0
+        rep[se.sin(g)] = S
+        rep[se.cos(g)] = C
+    return [e.subs(rep) for e in flat], lines
+
+
+# ---------------------------------------------------------------------------------- LLVM IR
+# numba's type inference costs ~10 ms per arithmetic statement of a straight-line kernel (a
+# two-link servicer's kernels took minutes to compile). The big implicit kernels are therefore
+# compiled from their printed Python body (kept in the generated module, readable) straight to
+# LLVM IR by :func:`ir_kernel`: a numba intrinsic inside a thin ``@njit(cache=True)`` wrapper,
+# so that numba's disk cache, calling convention and optimisation pipeline are unchanged.
+
+_IR_MATH = {"sin": "llvm.sin.f64", "cos": "llvm.cos.f64", "sqrt": "llvm.sqrt.f64", "exp": "llvm.exp.f64",
+            "log": "llvm.log.f64", "fabs": "llvm.fabs.f64"}
+
+
+def _ir_supported(body_src: str) -> bool:
+    """Whether :func:`ir_kernel` translates every statement of ``body_src``."""
+    import ast
+
+    try:
+        tree = ast.parse(body_src)
+    except SyntaxError:
+        return False
+
+    def ok(n) -> bool:
+        if isinstance(n, ast.Constant):
+            return isinstance(n.value, (int, float)) and not isinstance(n.value, bool)
+        if isinstance(n, ast.Name):
+            return True
+        if isinstance(n, ast.Subscript):
+            idx = n.slice.elts if isinstance(n.slice, ast.Tuple) else [n.slice]
+            return isinstance(n.value, ast.Name) and all(isinstance(i, ast.Constant) and isinstance(i.value, int)
+                                                         for i in idx)
+        if isinstance(n, ast.BinOp):
+            if isinstance(n.op, ast.Pow):
+                return ok(n.left) and isinstance(n.right, ast.Constant)
+            return isinstance(n.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)) and ok(n.left) and ok(n.right)
+        if isinstance(n, ast.UnaryOp):
+            return isinstance(n.op, (ast.USub, ast.UAdd)) and ok(n.operand)
+        if isinstance(n, ast.Call):
+            f = n.func
+            return (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math"
+                    and f.attr in _IR_MATH and len(n.args) == 1 and ok(n.args[0]))
+        return False
+
+    for st in tree.body:
+        if not isinstance(st, ast.Assign) or len(st.targets) != 1:
+            return False
+        tgt, val = st.targets[0], st.value
+        if isinstance(tgt, ast.Tuple):
+            if not (len(tgt.elts) == 2 and all(isinstance(e, ast.Name) for e in tgt.elts)
+                    and isinstance(val, ast.Call) and isinstance(val.func, ast.Name)
+                    and val.func.id == "_sincos" and len(val.args) == 1 and ok(val.args[0])):
+                return False
+        elif isinstance(tgt, (ast.Name, ast.Subscript)):
+            if not (ok(tgt) and ok(val)):
+                return False
+        else:
+            return False
+    return True
+
+
+def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "arcp", "nsz", "afn")):
+    """A numba intrinsic ``name(*argnames)`` (returns nothing) executing the straight-line
+    Python ``body_src`` (assignments to locals and to array elements with constant indices,
+    ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs``, ``a, b = _sincos(e)``),
+    emitted as LLVM IR with the fast-math flags ``fastmath`` (those of :mod:`spacempc._jit`)."""
+    import ast
+
+    from llvmlite import ir
+    from numba import types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
+
+    tree = ast.parse(body_src)
+    flags = tuple(fastmath)
+    (p0, p1, p2), two_over_pi, s_coef, c_coef = _SINCOS_CONST
+    f64 = ir.DoubleType()
+
+    def make(*argtys):
+        sig = types.void(*argtys)
+
+        def codegen(context, builder, sg, args):
+            mod = builder.module
+            intp = context.get_value_type(types.intp)
+            vals: dict = {}
+            arrays: dict = {}
+            for nm, ty, v in zip(argnames, sg.args, args):
+                if isinstance(ty, types.Array):
+                    arrays[nm] = (ty, context.make_array(ty)(context, builder, v))
+                else:
+                    vals[nm] = context.cast(builder, v, ty, types.float64)
+
+            def fn(opname):
+                return mod.declare_intrinsic(opname, (), ir.FunctionType(f64, [f64])) if opname.startswith(
+                    "llvm.") else None
+
+            def c(v):
+                return ir.Constant(f64, float(v))
+
+            def bop(op, a, b):
+                return getattr(builder, op)(a, b, flags=flags)
+
+            def call(opname, a):
+                return builder.call(fn(opname), [a], fastmath=flags)
+
+            def ptr(node):
+                ty, ary = arrays[node.value.id]
+                idx = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+                return cgutils.get_item_pointer(context, builder, ty, ary, [ir.Constant(intp, i.value) for i in idx])
+
+            def ev(n):
+                if isinstance(n, ast.Constant):
+                    return c(n.value)
+                if isinstance(n, ast.Name):
+                    return vals[n.id]
+                if isinstance(n, ast.Subscript):
+                    return builder.load(ptr(n))
+                if isinstance(n, ast.UnaryOp):
+                    v = ev(n.operand)
+                    return builder.fneg(v, flags=flags) if isinstance(n.op, ast.USub) else v
+                if isinstance(n, ast.BinOp):
+                    a = ev(n.left)
+                    if isinstance(n.op, ast.Pow):
+                        e = n.right.value
+                        if float(e).is_integer() and 1 <= abs(e) <= 4:
+                            out = a
+                            for _ in range(int(abs(e)) - 1):
+                                out = bop("fmul", out, a)
+                            return bop("fdiv", c(1.0), out) if e < 0 else out
+                        pw = mod.declare_intrinsic("llvm.pow", [f64])
+                        return builder.call(pw, [a, c(e)], fastmath=flags)
+                    b = ev(n.right)
+                    op = {ast.Add: "fadd", ast.Sub: "fsub", ast.Mult: "fmul", ast.Div: "fdiv"}[type(n.op)]
+                    return bop(op, a, b)
+                if isinstance(n, ast.Call):
+                    return call(_IR_MATH[n.func.attr], ev(n.args[0]))
+                raise NotImplementedError(ast.dump(n))
+
+            def horner(z, coefs):
+                out = c(coefs[-1])
+                for cf in reversed(coefs[:-1]):
+                    out = bop("fadd", c(cf), bop("fmul", z, out))
+                return out
+
+            def sincos(a):
+                small = builder.fcmp_ordered("<", call("llvm.fabs.f64", a), c(1e5))
+                with builder.if_else(small) as (then, other):
+                    with then:
+                        k = call("llvm.floor.f64", bop("fadd", bop("fmul", a, c(two_over_pi)), c(0.5)))
+                        r = bop("fsub", bop("fsub", bop("fsub", a, bop("fmul", k, c(p0))), bop("fmul", k, c(p1))),
+                                bop("fmul", k, c(p2)))
+                        z = bop("fmul", r, r)
+                        s = bop("fadd", r, bop("fmul", bop("fmul", r, z), horner(z, s_coef)))
+                        co = bop("fadd", c(1.0), bop("fmul", z, horner(z, c_coef)))
+                        q = builder.and_(builder.fptosi(k, ir.IntType(64)), ir.Constant(ir.IntType(64), 3))
+                        ns, nc = builder.fneg(s, flags=flags), builder.fneg(co, flags=flags)
+                        eq = [builder.icmp_signed("==", q, ir.Constant(ir.IntType(64), j)) for j in range(3)]
+                        s_out = builder.select(eq[0], s, builder.select(eq[1], co, builder.select(eq[2], ns, nc)))
+                        c_out = builder.select(eq[0], co, builder.select(eq[1], ns, builder.select(eq[2], nc, s)))
+                        b_then = builder.block
+                    with other:
+                        s_lib, c_lib = call("llvm.sin.f64", a), call("llvm.cos.f64", a)
+                        b_other = builder.block
+                ps, pc = builder.phi(f64), builder.phi(f64)
+                ps.add_incoming(s_out, b_then)
+                ps.add_incoming(s_lib, b_other)
+                pc.add_incoming(c_out, b_then)
+                pc.add_incoming(c_lib, b_other)
+                return ps, pc
+
+            for st in tree.body:
+                tgt = st.targets[0]
+                if isinstance(tgt, ast.Tuple):
+                    s, co = sincos(ev(st.value.args[0]))
+                    vals[tgt.elts[0].id], vals[tgt.elts[1].id] = s, co
+                elif isinstance(tgt, ast.Name):
+                    vals[tgt.id] = ev(st.value)
+                else:
+                    builder.store(ev(st.value), ptr(tgt))
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    ns: dict = {}
+    exec(f"def _{name}_ir(typingctx, {', '.join(argnames)}):\n    return make({', '.join(argnames)})",
+         {"make": make}, ns)
+    return intrinsic(ns[f"_{name}_ir"])
+
+
+# ---------------------------------------------------------------------------------- kernels
+def _cse(flat):
+    return se.cse(flat)
 
 
 class _Kernel:
     """One generated kernel: solves with ``M`` interleaved with straight-line code."""
 
-    def __init__(self, M: sp.Matrix, subs: dict, printer):
-        self.M = M
-        self.n = M.shape[0]
-        self.subs = subs
-        self.printer = printer
-        # structural pattern of the Cholesky factor (fill-in included)
-        n = self.n
-        nz = [[M[i, j] != 0 for j in range(n)] for i in range(n)]
+    def __init__(self, M):
+        self.M = M  # list of lists of SymEngine expressions (lower triangle used)
+        self.n = n = len(M)
+        nz = [[M[max(i, j)][min(i, j)] != 0 for j in range(n)] for i in range(n)]
         for j in range(n):
             for i in range(j + 1, n):
                 if not nz[i][j]:
@@ -54,7 +529,7 @@ class _Kernel:
             for i in range(j + 1, n):
                 if nz[i][j]:
                     terms = [f"_L{i}_{k} * _L{j}_{k} * _D{k}" for k in range(j) if nz[i][k] and nz[j][k]]
-                    m = f"_M{i}_{j}" if self.M[i, j] != 0 else "0.0"
+                    m = f"_M{i}_{j}" if self.M[i][j] != 0 else "0.0"
                     acc = " - ".join([m] + terms)
                     lines.append(f"{ind}_L{i}_{j} = ({acc}) * _iD{j}")
         return lines
@@ -74,49 +549,56 @@ class _Kernel:
         """Lines of a kernel: ``solves`` is ``[(out_symbols, rhs_exprs), ...]`` in order (the
         first one is ``a = M^-1 r``), ``outputs`` ``[(target, expr), ...]`` after the last."""
         n = self.n
-        pr = self.printer.doprint
         level: dict = {}
         for k, (syms, _) in enumerate(solves):
             for s in syms:
-                level[s.xreplace(self.subs)] = k + 1
-        mt = [(i, j) for i in range(n) for j in range(i + 1) if self.M[i, j] != 0]
-        flat = [self.M[i, j] for i, j in mt]
+                level[s] = k + 1
+        mt = [(i, j) for i in range(n) for j in range(i + 1) if self.M[i][j] != 0]
+        flat = [self.M[i][j] for i, j in mt]
         sizes = [len(flat)]
         for _, rhs in solves:
             flat += list(rhs)
             sizes.append(len(rhs))
         flat += [e for _, e in outputs]
-        flat = [sp.sympify(e).xreplace(self.subs) for e in flat]
-        repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), optimizations=None, order="none")
+        flat, trig = _trig_rewrite(flat, ind)
+        repl, reduced = _cse(flat)
         for s, e in repl:
             level[s] = max([level.get(v, 0) for v in e.free_symbols], default=0)
         done = [False] * len(repl)
-        lines: list[str] = []
+        lines: list[str] = list(trig)
 
         def emit_upto(k):
             for idx, (s, e) in enumerate(repl):
                 if not done[idx] and level[s] <= k:
-                    lines.append(f"{ind}{s} = {pr(e)}")
+                    lines.append(f"{ind}{s} = {_pr(e)}")
                     done[idx] = True
 
         pos = 0
         emit_upto(0)
         for (i, j), e in zip(mt, reduced[pos:pos + sizes[0]]):
-            lines.append(f"{ind}_M{i}_{j} = {pr(e)}")
+            lines.append(f"{ind}_M{i}_{j} = {_pr(e)}")
         pos += sizes[0]
         lines += self._chol_lines(ind)
         for k, (syms, _) in enumerate(solves):
             emit_upto(k)
             b = [f"_b{k}_{i}" for i in range(n)]
             for name, e in zip(b, reduced[pos:pos + sizes[k + 1]]):
-                lines.append(f"{ind}{name} = {pr(e)}")
+                lines.append(f"{ind}{name} = {_pr(e)}")
             pos += sizes[k + 1]
-            lines += self._solve_lines(b, [str(s.xreplace(self.subs)) for s in syms], ind)
+            lines += self._solve_lines(b, [str(s) for s in syms], ind)
         emit_upto(len(solves))
         for (tgt, _), e in zip(outputs, reduced[pos:]):
-            lines.append(f"{ind}{tgt} = {pr(e)}")
+            lines.append(f"{ind}{tgt} = {_pr(e)}")
         return lines
 
+
+def _straight(outputs, ind="    "):
+    """Straight-line code of ``[(target, expr), ...]`` (no solve)."""
+    flat = [e for _, e in outputs]
+    flat, trig = _trig_rewrite(flat, ind)
+    repl, reduced = _cse(flat)
+    return (trig + [f"{ind}{s} = {_pr(e)}" for s, e in repl]
+            + [f"{ind}{t} = {_pr(e)}" for (t, _), e in zip(outputs, reduced)])
 
 _MATRIX_KERNELS = '''
 @njit(cache=True, fastmath=FASTMATH)
@@ -205,39 +687,49 @@ def hut(t, x, u, lmd, p, out):
 '''
 
 
-def derive_implicit(ocp, head, lines_for, vec, mat) -> str:
+def _add(terms):
+    terms = [t for t in terms if t != 0]
+    return se.Add(*terms) if terms else se.Integer(0)
+
+
+def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     """Source of the problem module of an OCP with implicit dynamics (same kernels and
     signatures as the explicit one of :func:`spacempc.codegen._derive`)."""
-    from .codegen import _Printer
-
     X, Z, P, A = ocp.x, ocp.z, ocp.p, ocp.a
     nx, nuc, na = ocp.nx, ocp.nuc, len(A)
-    lmd = [sp.Symbol(f"lmd_{i}", real=True) for i in range(nx)]
-    nus = [sp.Symbol(f"_n{i}") for i in range(na)]
-    das = [sp.Symbol(f"_da{i}") for i in range(na)]
-    dns = [sp.Symbol(f"_dn{i}") for i in range(na)]
-    dxs = [sp.Symbol(f"dx[{i}]", real=True) for i in range(nx)]
-    dzs = [sp.Symbol(f"dz[{i}]", real=True) for i in range(nuc)]
-    dls = [sp.Symbol(f"dl[{i}]", real=True) for i in range(nx)]
-    dts = sp.Symbol("dt", real=True)
-    subs = {s: sp.Symbol(f"x[{i}]", real=True) for i, s in enumerate(X)}
-    subs.update({s: sp.Symbol(f"u[{i}]", real=True) for i, s in enumerate(Z)})
-    subs.update({s: sp.Symbol(f"p[{i}]", real=True) for i, s in enumerate(P)})
-    subs.update({s: sp.Symbol(f"lmd[{i}]", real=True) for i, s in enumerate(lmd)})
+    xs = [se.Symbol(f"x[{i}]") for i in range(nx)]
+    zs = [se.Symbol(f"u[{i}]") for i in range(nuc)]
+    As = [se.Symbol(f"_a{i}") for i in range(na)]
+    lmd = [se.Symbol(f"lmd[{i}]") for i in range(nx)]
+    nus = [se.Symbol(f"_n{i}") for i in range(na)]
+    das = [se.Symbol(f"_da{i}") for i in range(na)]
+    dns = [se.Symbol(f"_dn{i}") for i in range(na)]
+    dxs = [se.Symbol(f"dx[{i}]") for i in range(nx)]
+    dzs = [se.Symbol(f"dz[{i}]") for i in range(nuc)]
+    dls = [se.Symbol(f"dl[{i}]") for i in range(nx)]
+    dts = se.Symbol("dt")
+    ts = se.Symbol("t")
+    subs = {s: sp.Symbol(f"x[{i}]") for i, s in enumerate(X)}
+    subs.update({s: sp.Symbol(f"u[{i}]") for i, s in enumerate(Z)})
+    subs.update({s: sp.Symbol(f"p[{i}]") for i, s in enumerate(P)})
     subs.update({s: sp.Symbol(f"_a{i}") for i, s in enumerate(A)})
-    subs[ocp.t] = sp.Symbol("t", real=True)
-    printer = _Printer({"fully_qualified_modules": True})
+    subs[ocp.t] = sp.Symbol("t")
 
-    M = sp.Matrix(ocp.mass_matrix)
-    r = [sp.sympify(e) for e in ocp.forcing]
-    fvec = [sp.sympify(e) for e in ocp.dynamics]
+    def S(e):
+        return se.sympify(sp.sympify(e).xreplace(subs))
+
+    Msp = sp.Matrix(ocp.mass_matrix)
+    M = [[S(Msp[i, j]) if j <= i else None for j in range(na)] for i in range(na)]
+    r = [S(e) for e in ocp.forcing]
+    fvec = [S(e) for e in ocp.dynamics]
     # H = G + lmd' f with G = L + mu' C; Hh = H - nu' (M a - r). Every derivative is assembled
     # from derivatives of the (small) components G, f_k, M_ij, r_i: differentiating the
     # assembled Hh would walk one huge expression per symbol.
-    G = ocp.full_stage_cost() + sum(m_ * c_ for m_, c_ in zip(ocp.mu, ocp.constraint_exprs()))
-    W = X + Z
-    dirW = dict(zip(X, dxs)) | dict(zip(Z, dzs)) | {ocp.t: dts}
-    dirWA = dirW | dict(zip(A, das))
+    G = S(ocp.full_stage_cost() + sum(m_ * c_ for m_, c_ in zip(ocp.mu, ocp.constraint_exprs())))
+    W = xs + zs
+    dirW = dict(zip(xs, dxs)) | dict(zip(zs, dzs)) | {ts: dts}
+    dirWA = dirW | dict(zip(As, das))
+    zero = se.Integer(0)
 
     def grad(e, syms):
         fs = e.free_symbols
@@ -246,104 +738,105 @@ def derive_implicit(ocp, head, lines_for, vec, mat) -> str:
     memo: dict = {}
 
     def jvp(e, dirs):
-        e = sp.sympify(e)
         key = (e, id(dirs))
         if key not in memo:
             fs = e.free_symbols
-            memo[key] = sp.Add(*[e.diff(q) * dq for q, dq in dirs.items() if q in fs])
+            memo[key] = _add([e.diff(q) * dq for q, dq in dirs.items() if q in fs])
         return memo[key]
 
     def Mel(i, j):
-        return M[i, j] if i >= j else M[j, i]
+        return M[i][j] if i >= j else M[j][i]
 
     gG = grad(G, W)
     gf = [grad(e, W) for e in fvec]
-    gM = {(i, j): grad(M[i, j], X) for i in range(na) for j in range(i + 1)}
+    gM = {(i, j): grad(M[i][j], xs) for i in range(na) for j in range(i + 1)}
     gr = [grad(e, W) for e in r]
-    zero = sp.Integer(0)
 
     def gMel(i, j, w):
         return gM[(i, j) if i >= j else (j, i)].get(w, zero)
 
     def Rw(i, w):  # d(M a - r)_i / dw at fixed a
-        return sp.Add(*[gMel(i, j, w) * A[j] for j in range(na)]) - gr[i].get(w, zero)
+        return _add([gMel(i, j, w) * As[j] for j in range(na)]) - gr[i].get(w, zero)
 
-    hh = {w: gG.get(w, zero) + sp.Add(*[lmd[k] * gf[k].get(w, zero) for k in range(nx)])
-          - sp.Add(*[nus[i] * Rw(i, w) for i in range(na)]) for w in W}
-    hx = [hh[w] for w in X]
-    hz = [hh[w] for w in Z]
-    fa = [[e.diff(aj) for aj in A] for e in fvec]
-    Ha = [sp.Add(*[lmd[k] * fa[k][j] for k in range(nx)]) for j in range(na)]
-    dM = {(i, j): jvp(M[i, j], dirW) for i in range(na) for j in range(i + 1)}
+    hh = {w: gG.get(w, zero) + _add([lmd[k] * gf[k].get(w, zero) for k in range(nx)])
+          - _add([nus[i] * Rw(i, w) for i in range(na)]) for w in W}
+    hx = [hh[w] for w in xs]
+    hz = [hh[w] for w in zs]
+    fa = [[e.diff(aj) for aj in As] for e in fvec]
+    Ha = [_add([lmd[k] * fa[k][j] for k in range(nx)]) for j in range(na)]
+    dM = {(i, j): jvp(M[i][j], dirW) for i in range(na) for j in range(i + 1)}
 
     def dMel(i, j):
         return dM[(i, j) if i >= j else (j, i)]
 
-    minus_dR = [-(sp.Add(*[dMel(i, j) * A[j] for j in range(na)]) - jvp(r[i], dirW)) for i in range(na)]
+    minus_dR = [jvp(r[i], dirW) - _add([dMel(i, j) * As[j] for j in range(na)]) for i in range(na)]
     f_dir = [jvp(e, dirWA) for e in fvec]
-    Hha_dir = [sp.Add(*[dls[k] * fa[k][j] + lmd[k] * jvp(fa[k][j], dirWA) for k in range(nx)])
-               - sp.Add(*[nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
+    Hha_dir = [_add([dls[k] * fa[k][j] + lmd[k] * jvp(fa[k][j], dirWA) for k in range(nx)])
+               - _add([nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
 
     def hh_dir(w):
-        out = jvp(gG.get(w, zero), dirW)
+        terms = [jvp(gG.get(w, zero), dirW)]
         for k in range(nx):
             e = gf[k].get(w, zero)
             if e != 0:
-                out += dls[k] * e + lmd[k] * jvp(e, dirWA)
+                terms += [dls[k] * e, lmd[k] * jvp(e, dirWA)]
         for i in range(na):
-            out -= dns[i] * Rw(i, w)
-            acc = -jvp(gr[i].get(w, zero), dirW)
+            terms.append(-dns[i] * Rw(i, w))
+            acc = [-jvp(gr[i].get(w, zero), dirW)]
             for j in range(na):
                 e = gMel(i, j, w)
                 if e != 0:
-                    acc += jvp(e, dirW) * A[j] + e * das[j]
-            out -= nus[i] * acc
-        return out
+                    acc += [jvp(e, dirW) * As[j], e * das[j]]
+            terms.append(-nus[i] * _add(acc))
+        return _add(terms)
 
-    hx_dir = [hh_dir(w) for w in X]
-    hz_dir = [hh_dir(w) for w in Z]
-    phi = sp.sympify(ocp.terminal_cost)
-    phix = [phi.diff(s) for s in X]
-    phixx = sp.Matrix(phix).jacobian(sp.Matrix(X))
-    phixt = [e.diff(ocp.t) for e in phix]
-    phix_dir = list(phixx * sp.Matrix(dxs) + sp.Matrix(phixt) * dts)
+    hx_dir = [hh_dir(w) for w in xs]
+    hz_dir = [hh_dir(w) for w in zs]
+    phi = S(ocp.terminal_cost)
+    phix = [phi.diff(s) for s in xs]
+    phixx = [[e.diff(s) for s in xs] for e in phix]
+    phixt = [e.diff(ts) for e in phix]
+    phix_dir = [_add([phixx[i][j] * dxs[j] for j in range(nx)]) + phixt[i] * dts for i in range(nx)]
     iv = [ocp.nu + i for i in range(ocp.nv)]
-    hvv = [G.diff(Z[i], 2) for i in iv] or [sp.Integer(0)]
+    hvv = [G.diff(zs[i]).diff(zs[i]) for i in iv] or [zero]
+    g_ineq = [S(g.g) for g in ocp.inequalities] or [zero]
 
-    K = _Kernel(M, subs, printer)
-    sol_a = (A, r)
+    K = _Kernel(M)
+    sol_a = (As, r)
     sol_nu = (nus, Ha)
     sol_da = (das, minus_dR)
     sol_dn = (dns, Hha_dir)
-    body: list[str] = []
+    body: list[str] = [SINCOS_SOURCE]
 
-    def kernel(sig, solves, outputs, inline=True):
-        body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")' if inline
-                    else "@njit(cache=True, fastmath=FASTMATH)")
-        body.append(f"def {sig}:")
-        body.extend(K.body(solves, outputs))
+    def kernel(sig, solves, outputs):
+        # compiled from LLVM IR, not inlined: see the module docstring
+        name, args = sig.split("(", 1)
+        args = [a.strip() for a in args.rstrip(")").split(",")]
+        src = "\n".join(K.body(solves, outputs, ind=""))
+        if _ir_supported(src):
+            body.append(f"_{name}_body = \"\"\"\n{src}\n\"\"\"")
+            body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(FASTMATH)))")
+            body.append("")
+            body.append("")
+            body.append("@njit(cache=True, fastmath=FASTMATH)")
+            body.append(f"def {sig}:")
+            body.append(f"    _{name}_ir({', '.join(args)})")
+        else:
+            body.append("@njit(cache=True, fastmath=FASTMATH)")
+            body.append(f"def {sig}:")
+            body.extend("    " + ln for ln in src.splitlines())
         body.append("")
         body.append("")
-
-    def fast_lines(outputs):
-        flat, targets = [], []
-        for name, exprs in outputs:
-            for idx, e in exprs:
-                flat.append(sp.sympify(e).xreplace(subs))
-                targets.append(f"{name}[{idx}]")
-        repl, reduced = sp.cse(flat, symbols=sp.numbered_symbols("_c"), optimizations=None, order="none")
-        pr = printer.doprint
-        return [f"    {q} = {pr(e)}" for q, e in repl] + [f"    {t_} = {pr(e)}" for t_, e in zip(targets, reduced)]
 
     def plain(sig, outputs, ret=None):
         body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")')
         body.append(f"def {sig}:")
         if ret is not None:
-            lines = fast_lines([("_r", [("0", ret)])])
-            lines[-1] = lines[-1].replace("_r[0] = ", "return ", 1)
+            lines = _straight([("_r", ret)])
+            lines[-1] = lines[-1].replace("_r = ", "return ", 1)
             body.extend(lines)
         else:
-            body.extend(fast_lines(outputs) or ["    pass"])
+            body.extend(_straight(outputs) or ["    pass"])
         body.append("")
         body.append("")
 
@@ -351,21 +844,21 @@ def derive_implicit(ocp, head, lines_for, vec, mat) -> str:
         return [(f"{name}[{i}]", e) for i, e in enumerate(exprs)]
 
     kernel("f(t, x, u, p, out)", [sol_a], tg("out", fvec))
-    plain("phix(t, x, p, out)", [("out", vec(phix))])
+    plain("phix(t, x, p, out)", tg("out", phix))
     kernel("hxhu(t, x, u, lmd, p, hx, hu)", [sol_a, sol_nu], tg("hx", hx) + tg("hu", hz))
     kernel("hu(t, x, u, lmd, p, out)", [sol_a, sol_nu], tg("out", hz))
-    plain("L(t, x, u, p)", None, ret=ocp.full_stage_cost())
+    plain("L(t, x, u, p)", None, ret=S(ocp.full_stage_cost()))
     plain("phi(t, x, p)", None, ret=phi)
-    plain("phixx(t, x, p, out)", [("out", mat(phixx))])
-    plain("phixt(t, x, p, out)", [("out", vec(phixt))])
-    plain("hvv(t, x, u, lmd, p, out)", [("out", vec(hvv))])
+    plain("phixx(t, x, p, out)", [(f"out[{i}, {j}]", phixx[i][j]) for i in range(nx) for j in range(nx)])
+    plain("phixt(t, x, p, out)", tg("out", phixt))
+    plain("hvv(t, x, u, lmd, p, out)", tg("out", hvv))
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], tg("out", f_dir))
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn],
            tg("hx", hx_dir) + tg("hu", hz_dir))
-    plain("phix_dir(t, x, p, dt, dx, out)", [("out", vec(phix_dir))])
-    plain("g_ineq(t, x, u, p, out)", [("out", vec([g.g for g in ocp.inequalities] or [sp.Integer(0)]))])
+    plain("phix_dir(t, x, p, dt, dx, out)", tg("out", phix_dir))
+    plain("g_ineq(t, x, u, p, out)", tg("out", g_ineq))
     # the residual's pieces, for tests and diagnostics: M (full) and r
-    plain("mass_matrix(t, x, p, out)", [("out", [(f"{i}, {j}", M[i, j]) for i in range(na) for j in range(na)])])
-    plain("forcing(t, x, u, p, out)", [("out", vec(r))])
-    head = head(ocp) + [f"NA = {na}", ""]
+    plain("mass_matrix(t, x, p, out)", [(f"out[{i}, {j}]", Mel(i, j)) for i in range(na) for j in range(na)])
+    plain("forcing(t, x, u, p, out)", tg("out", r))
+    head = head(ocp) + ["from spacempc._implicit import ir_kernel", "", f"NA = {na}", ""]
     return "\n".join(head + body) + _MATRIX_KERNELS
