@@ -30,8 +30,9 @@ Force elements, each with its generalised force derived from virtual work:
   needs the in-plane inertias and is not modelled.
 
 The equations of motion are Kane's, written with the Jacobians of the mass centres:
-``H(q) = sum_b m_b Jc_b' Jc_b + I_b Jphi_b' Jphi_b`` and ``C(q, q') = sum_b m_b Jc_b' (Jc_b' q')
-q'`` (``Jc_b`` = d r_c / d q; the planar ``Jphi_b`` is constant). Every physical value (masses,
+``H(q) = sum_b m_b Jc_b' Jc_b + I_b Jphi_b' Jphi_b`` and ``C(q, q') = sum_b m_b Jc_b' (dJc_b/dt
+q')`` (``Jc_b`` = d r_c / d q; the planar ``Jphi_b`` is constant; ``dJc_b/dt q'`` is the mass
+centre's centripetal acceleration, one squared angle rate per lever). Every physical value (masses,
 inertias, points, angles, stiffness, damping, ``n``) is an OCP parameter, so changing it never
 recompiles; the thrust and torque *limits* are input boxes, part of the problem structure.
 """
@@ -124,6 +125,32 @@ class _PVec:
             if nx != 0 or ny != 0:
                 t[k] = (nx, ny)
         return _PVec(t)
+
+    def centripetal(self, q, qd) -> "_PVec":
+        """``dJ/dt q'`` of this position (``J = d r / d q``): its acceleration at ``q'' = 0``,
+        ``sum_k R(alpha_k) (2 alpha_k' R(pi/2) a_k' - alpha_k'^2 a_k)`` for local vectors
+        ``a_k`` linear in ``q`` (compact: one squared angle rate per term); the generic
+        ``sum_k d(J q')/dq_k q'_k`` otherwise."""
+        rates = {}
+        out = _PVec()
+        for k, (ax, ay) in self.t.items():
+            al = sum((sp.diff(k, qj) * qdj for qj, qdj in zip(q, qd)), sp.Integer(0))
+            adx = sum((sp.diff(ax, qj) * qdj for qj, qdj in zip(q, qd)), sp.Integer(0))
+            ady = sum((sp.diff(ay, qj) * qdj for qj, qdj in zip(q, qd)), sp.Integer(0))
+            if any(sp.diff(e, qj) != 0 for e in (adx, ady) for qj in q):
+                break
+            rates[k] = al
+            w2 = al**2
+            out = out + _PVec({k: (-w2 * ax - 2 * al * ady, -w2 * ay + 2 * al * adx)})
+        else:
+            return _PVec({k: v for k, v in out.t.items() if v[0] != 0 or v[1] != 0})
+        vel = _PVec()
+        for qj, qdj in zip(q, qd):
+            vel = vel + self.diff(qj).scale(qdj)
+        acc = _PVec()
+        for qj, qdj in zip(q, qd):
+            acc = acc + vel.diff(qj).scale(qdj)
+        return acc
 
     def _pairs(self, other, cross: bool):
         cs: dict = {}
@@ -554,6 +581,7 @@ class PlanarSystem:
         Qv = sp.zeros(n, 1)
         px_, py_, Lz = sp.Integer(0), sp.Integer(0), sp.Integer(0)
         rc_all = {}
+        Cv = sp.zeros(n, 1)
         nmot = par("n", self.mean_motion, "rad/s") if self.orbit else None
         for b in self.bodies:
             pb = P[b.name]
@@ -566,6 +594,12 @@ class PlanarSystem:
                     e = pb["m"] * Jc[i].dot(Jc[j]) + pb["I"] * Jp[i] * Jp[j]
                     H[i, j] += e
             vc = vel(Jc)
+            # velocity-product terms, Kane's form: C = sum_b m_b Jc_b' (dJc_b/dt q') (Jp_b is constant);
+            # dJc_b/dt q' = sum_k d(vc)/dq_k q'_k, the centripetal acceleration of the mass centre
+            kap = rc.centripetal(q, qd)
+            for j in range(n):
+                if Jc[j].t:
+                    Cv[j] += pb["m"] * Jc[j].dot(kap)
             om = sum(Jp[j] * qd[j] for j in range(n))
             px_ += pb["m"] * vc.comp(0)
             py_ += pb["m"] * vc.comp(1)
@@ -578,13 +612,7 @@ class PlanarSystem:
             for j in range(i + 1, n):
                 H[i, j] = H[j, i]
         qdv = sp.Matrix(qd)
-        # velocity-product terms from H (Christoffel): C = H' q' - 1/2 d(q' H q')/dq
-        Hdot = sp.zeros(n, n)
-        for k in range(n):
-            Hdot += H.diff(q[k]) * qd[k]
-        T2 = (qdv.T * H * qdv)[0]
-        Cv = Hdot * qdv - sp.Matrix([T2.diff(qk) for qk in q]) / 2
-        T = T2 / 2
+        T = (qdv.T * H * qdv)[0] / 2
         V = sp.Integer(0)
         for b in self.bodies:
             if b.kind == "revolute":
