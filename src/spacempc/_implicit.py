@@ -203,115 +203,166 @@ def _linear_form(g):
     return coef, const
 
 
-def _trig_rewrite(flat: list, ind: str, prefix: str = "_t"):
-    """Rewrite the ``sin``/``cos`` of linear arguments in ``flat`` through angle atoms.
+class _Trig:
+    """``sin``/``cos`` of linear arguments through angle atoms, before any differentiation.
 
-    Returns ``(flat', lines)``: the expressions with each ``sin(g)``/``cos(g)`` replaced by a
-    symbol, and the lines computing those symbols (one ``_sincos`` per atom, then four
-    multiplications and two additions per composed angle)."""
-    fns = set()
-    for e in flat:
-        fns |= e.atoms(se.sin, se.cos)
-    if not fns:
-        return flat, []
-    args = sorted({f.args[0] for f in fns}, key=str)
-    forms = {}
-    for g in args:
-        lf = _linear_form(g)
-        if lf is not None and lf[0]:
-            forms[g] = lf
-    if not forms:
-        return flat, []
-    order = list(forms)
-    syms = sorted({s for c, _ in forms.values() for s in c}, key=str)
-    groups: dict = {}
-    for s in syms:
-        col = tuple(forms[g][0].get(s, 0.0) for g in order)
-        groups.setdefault(col, []).append(s)
-    atoms = []  # (expression, column)
-    for col, members in groups.items():
-        # scale so that the atom's coefficient is 1 where it first appears
-        first = next(c for c in col if c != 0)
-        atoms.append((members, first, tuple(c / first for c in col)))
-    lines: list[str] = []
-    direct = {}  # arguments that are no integer combination of atoms: their own sincos
-    vecs = {}
-    for k, g in enumerate(order):
-        v = tuple(a[2][k] for a in atoms)
-        if all(float(c).is_integer() for c in v):
-            vecs[g] = tuple(int(c) for c in v)
-        else:
-            direct[g] = None
-    names: dict = {}
-    count = [0]
+    Built from the problem's input expressions: each ``sin(g)``/``cos(g)`` whose argument is a
+    linear form is replaced by a symbol of a *pair* ``(s, c) = (sin, cos)`` of an integer
+    combination of atoms (a group of symbols that always appear together with the same
+    coefficients, e.g. ``q1 + off1``), up to a sign and a constant phase; a pair's derivative
+    follows the chain rule (:meth:`diff`), so that every derived expression is a polynomial in
+    the pairs. :meth:`lines` computes the pairs a kernel uses: one ``_sincos`` per atom, then
+    four multiplications and two additions per composed angle."""
 
-    def new():
-        count[0] += 1
-        return f"{prefix}s{count[0]}", f"{prefix}c{count[0]}"
+    def __init__(self, exprs: list, prefix: str = "_t"):
+        self.rep: dict = {}
+        self.plan: list = []  # (defined names, needed names, source)
+        self.dth: dict = {}  # pair symbol -> {symbol: d(angle)/d(symbol)}
+        self.partner: dict = {}  # s -> c and c -> s
+        self.by_sym: dict = {}  # symbol -> pairs whose angle depends on it
+        fns = set()
+        for e in exprs:
+            fns |= e.atoms(se.sin, se.cos)
+        forms = {}
+        for g in sorted({f.args[0] for f in fns}, key=str):
+            lf = _linear_form(g)
+            if lf is not None and lf[0]:
+                forms[g] = lf
+        if not forms:
+            return
+        order = list(forms)
+        syms = sorted({v for c, _ in forms.values() for v in c}, key=str)
+        groups: dict = {}
+        for v in syms:
+            groups.setdefault(tuple(forms[g][0].get(v, 0.0) for g in order), []).append(v)
+        atoms = []  # (members, scale, column of coefficients of the atom)
+        for col, members in groups.items():
+            first = next(c for c in col if c != 0)
+            atoms.append((members, first, tuple(c / first for c in col)))
+        names: dict = {}
+        count = [0]
 
-    def atom_pair(i):
-        key = ("atom", i)
-        if key not in names:
+        def new(dth):
+            count[0] += 1
+            sn, cn = se.Symbol(f"{prefix}s{count[0]}"), se.Symbol(f"{prefix}c{count[0]}")
+            self.dth[sn] = self.dth[cn] = dth
+            self.partner[sn], self.partner[cn] = cn, sn
+            for v in dth:
+                self.by_sym.setdefault(v, []).append(sn)
+            return sn, cn
+
+        def atom_dth(i, k=1):
             members, first, _ = atoms[i]
-            arg = se.Add(*members) * first
-            s, c = new()
-            lines.append(f"{ind}{s}, {c} = _sincos({_pr(arg)})")
-            names[key] = (s, c)
-        return names[key]
+            return {v: k * first for v in members}
 
-    def canon(v):
-        for c in v:
-            if c != 0:
-                return (v, 1) if c > 0 else (tuple(-x for x in v), -1)
-        return v, 1
+        def atom_pair(i):
+            key = ("atom", i)
+            if key not in names:
+                members, first, _ = atoms[i]
+                sn, cn = new(atom_dth(i))
+                self.plan.append(({sn.name, cn.name}, set(), f"{sn}, {cn} = _sincos({_pr(se.Add(*members) * first)})"))
+                names[key] = (sn, cn)
+            return names[key]
 
-    def pair(v):
-        """(sin, cos) names of the canonical vector ``v`` (first nonzero entry > 0)."""
-        if v in names:
+        def canon(v):
+            for c in v:
+                if c != 0:
+                    return (v, 1) if c > 0 else (tuple(-x for x in v), -1)
+            return v, 1
+
+        def vec_dth(v):
+            out: dict = {}
+            for i, k in enumerate(v):
+                if k:
+                    for sym, d in atom_dth(i, k).items():
+                        out[sym] = out.get(sym, 0.0) + d
+            return out
+
+        def pair(v):
+            if v in names:
+                return names[v]
+            nz = [i for i, c in enumerate(v) if c != 0]
+            if len(nz) == 1 and v[nz[0]] == 1:
+                names[v] = atom_pair(nz[0])
+                return names[v]
+            cands = []
+            for i in reversed(nz):
+                w = list(v)
+                w[i] -= 1 if v[i] > 0 else -1
+                cands.append((i,) + canon(tuple(w)))
+            i, wc, sg = next((cd for cd in cands if cd[1] in names), cands[0])
+            sw, cw = pair(wc)
+            sa, ca = atom_pair(i)
+            e = 1 if v[i] > 0 else -1
+            sn, cn = new(vec_dth(v))
+            # v = w + e a_i, w = sg wc: sin v = sg sw ca + e cw sa; cos v = cw ca - sg e sw sa
+            deps = {sw.name, cw.name, sa.name, ca.name}
+            self.plan.append(({sn.name}, deps, f"{sn} = {'-' if sg < 0 else ''}{sw} * {ca} {'+' if e > 0 else '-'} {cw} * {sa}"))
+            self.plan.append(({cn.name}, deps, f"{cn} = {cw} * {ca} {'-' if sg * e > 0 else '+'} {sw} * {sa}"))
+            names[v] = (sn, cn)
             return names[v]
-        nz = [i for i, c in enumerate(v) if c != 0]
-        if len(nz) == 1 and v[nz[0]] == 1:
-            names[v] = atom_pair(nz[0])
-            return names[v]
-        cands = []
-        for i in reversed(nz):
-            w = list(v)
-            w[i] -= 1 if v[i] > 0 else -1
-            cands.append((i,) + canon(tuple(w)))
-        i, wc, sg = next((cd for cd in cands if cd[1] in names), cands[0])
-        sw, cw = pair(wc)
-        sa, ca = atom_pair(i)
-        e = 1 if v[i] > 0 else -1
-        s, c = new()
-        # v = w + e a_i, w = sg wc: sin v = sg sw ca + e cw sa; cos v = cw ca - sg e sw sa
-        lines.append(f"{ind}{s} = {'-' if sg < 0 else ''}{sw} * {ca} {'+' if e > 0 else '-'} {cw} * {sa}")
-        lines.append(f"{ind}{c} = {cw} * {ca} {'-' if sg * e > 0 else '+'} {sw} * {sa}")
-        names[v] = (s, c)
-        return names[v]
 
-    rep = {}
-    for g in order:
-        const = forms[g][1]
-        if g in direct:
-            s, c = new()
-            lines.append(f"{ind}{s}, {c} = _sincos({_pr(g)})")
-            S, C = se.Symbol(s), se.Symbol(c)
-        else:
-            v, sg = canon(vecs[g])
-            s, c = pair(v)
-            S, C = se.Symbol(s) * sg, se.Symbol(c)
-            if const != 0.0:
-                # sin(w + c0) = S cos c0 + C sin c0; cos(w + c0) = C cos c0 - S sin c0
-                q = const / (math.pi / 2)
-                if abs(q - round(q)) < 1e-15 * max(1.0, abs(q)):
-                    for _ in range(int(round(q)) % 4):
-                        S, C = C, -S
-                else:
-                    sc0, cc0 = math.sin(const), math.cos(const)
-                    S, C = S * cc0 + C * sc0, C * cc0 - S * sc0
-        rep[se.sin(g)] = S
-        rep[se.cos(g)] = C
-    return [e.subs(rep) for e in flat], lines
+        for k, g in enumerate(order):
+            coef, const = forms[g]
+            v = tuple(a[2][k] for a in atoms)
+            if all(float(c).is_integer() for c in v):
+                vc, sg = canon(tuple(int(c) for c in v))
+                sn, cn = pair(vc)
+                S, C = sn * sg, cn
+                if const != 0.0:
+                    q = const / (math.pi / 2)
+                    if abs(q - round(q)) < 1e-15 * max(1.0, abs(q)):
+                        for _ in range(int(round(q)) % 4):
+                            S, C = C, -S
+                    else:  # sin(w + c0) = S cos c0 + C sin c0; cos(w + c0) = C cos c0 - S sin c0
+                        sc0, cc0 = math.sin(const), math.cos(const)
+                        S, C = S * cc0 + C * sc0, C * cc0 - S * sc0
+            else:  # no integer combination of atoms: its own pair
+                sn, cn = new(dict(coef))
+                self.plan.append(({sn.name, cn.name}, set(), f"{sn}, {cn} = _sincos({_pr(g)})"))
+                S, C = sn, cn
+            self.rep[se.sin(g)] = S
+            self.rep[se.cos(g)] = C
+
+    def sub(self, e):
+        """``e`` with its ``sin``/``cos`` of linear arguments replaced by pairs."""
+        return e.subs(self.rep) if self.rep else e
+
+    def diff(self, e, v, fs=None):
+        """``de/dv`` through the pairs (``d s/dv = c dtheta/dv``, ``d c/dv = -s dtheta/dv``)."""
+        fs = e.free_symbols if fs is None else fs
+        out = e.diff(v) if v in fs else se.Integer(0)
+        for sn in self.by_sym.get(v, ()):
+            cn = self.partner[sn]
+            k = self.dth[sn][v]
+            if sn in fs:
+                out += e.diff(sn) * cn * k
+            if cn in fs:
+                out -= e.diff(cn) * sn * k
+        return out
+
+    def depends(self, v, fs) -> bool:
+        return v in fs or any(sn in fs or self.partner[sn] in fs for sn in self.by_sym.get(v, ()))
+
+    def lines(self, used_names: set, ind: str) -> list[str]:
+        """The plan's lines that compute the pairs in ``used_names`` (with what they need)."""
+        need = set(used_names)
+        keep = [False] * len(self.plan)
+        for k in range(len(self.plan) - 1, -1, -1):
+            defs, deps, _ = self.plan[k]
+            if defs & need:
+                keep[k] = True
+                need |= deps
+        return [f"{ind}{src}" for k, (_, _, src) in enumerate(self.plan) if keep[k]]
+
+
+def _used_names(repl, reduced) -> set:
+    out = set()
+    for _, e in repl:
+        out |= {v.name for v in e.free_symbols}
+    for e in reduced:
+        out |= {v.name for v in e.free_symbols}
+    return out
 
 
 # ---------------------------------------------------------------------------------- LLVM IR
@@ -508,7 +559,8 @@ def _cse(flat):
 class _Kernel:
     """One generated kernel: solves with ``M`` interleaved with straight-line code."""
 
-    def __init__(self, M):
+    def __init__(self, M, trig: _Trig):
+        self.trig = trig
         self.M = M  # list of lists of SymEngine expressions (lower triangle used)
         self.n = n = len(M)
         nz = [[M[max(i, j)][min(i, j)] != 0 for j in range(n)] for i in range(n)]
@@ -560,12 +612,11 @@ class _Kernel:
             flat += list(rhs)
             sizes.append(len(rhs))
         flat += [e for _, e in outputs]
-        flat, trig = _trig_rewrite(flat, ind)
         repl, reduced = _cse(flat)
         for s, e in repl:
             level[s] = max([level.get(v, 0) for v in e.free_symbols], default=0)
         done = [False] * len(repl)
-        lines: list[str] = list(trig)
+        lines: list[str] = self.trig.lines(_used_names(repl, reduced), ind)
 
         def emit_upto(k):
             for idx, (s, e) in enumerate(repl):
@@ -592,12 +643,11 @@ class _Kernel:
         return lines
 
 
-def _straight(outputs, ind="    "):
+def _straight(outputs, trig: _Trig, ind="    "):
     """Straight-line code of ``[(target, expr), ...]`` (no solve)."""
     flat = [e for _, e in outputs]
-    flat, trig = _trig_rewrite(flat, ind)
     repl, reduced = _cse(flat)
-    return (trig + [f"{ind}{s} = {_pr(e)}" for s, e in repl]
+    return (trig.lines(_used_names(repl, reduced), ind) + [f"{ind}{s} = {_pr(e)}" for s, e in repl]
             + [f"{ind}{t} = {_pr(e)}" for (t, _), e in zip(outputs, reduced)])
 
 _MATRIX_KERNELS = '''
@@ -726,6 +776,16 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     # from derivatives of the (small) components G, f_k, M_ij, r_i: differentiating the
     # assembled Hh would walk one huge expression per symbol.
     G = S(ocp.full_stage_cost() + sum(m_ * c_ for m_, c_ in zip(ocp.mu, ocp.constraint_exprs())))
+    Lc = S(ocp.full_stage_cost())
+    phi = S(ocp.terminal_cost)
+    g_ineq = [S(g.g) for g in ocp.inequalities] or [se.Integer(0)]
+    # sin/cos of the angles through pairs, before any derivative (see _Trig)
+    trig = _Trig([e for row in M for e in row if e is not None] + r + fvec + [G, Lc, phi] + g_ineq)
+    M = [[trig.sub(e) if e is not None else None for e in row] for row in M]
+    r = [trig.sub(e) for e in r]
+    fvec = [trig.sub(e) for e in fvec]
+    G, Lc, phi = trig.sub(G), trig.sub(Lc), trig.sub(phi)
+    g_ineq = [trig.sub(e) for e in g_ineq]
     W = xs + zs
     dirW = dict(zip(xs, dxs)) | dict(zip(zs, dzs)) | {ts: dts}
     dirWA = dirW | dict(zip(As, das))
@@ -733,7 +793,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
 
     def grad(e, syms):
         fs = e.free_symbols
-        return {q: e.diff(q) for q in syms if q in fs}
+        return {q: trig.diff(e, q, fs) for q in syms if trig.depends(q, fs)}
 
     memo: dict = {}
 
@@ -741,7 +801,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         key = (e, id(dirs))
         if key not in memo:
             fs = e.free_symbols
-            memo[key] = _add([e.diff(q) * dq for q, dq in dirs.items() if q in fs])
+            memo[key] = _add([trig.diff(e, q, fs) * dq for q, dq in dirs.items() if trig.depends(q, fs)])
         return memo[key]
 
     def Mel(i, j):
@@ -792,16 +852,14 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
 
     hx_dir = [hh_dir(w) for w in xs]
     hz_dir = [hh_dir(w) for w in zs]
-    phi = S(ocp.terminal_cost)
-    phix = [phi.diff(s) for s in xs]
-    phixx = [[e.diff(s) for s in xs] for e in phix]
-    phixt = [e.diff(ts) for e in phix]
+    phix = [trig.diff(phi, v) for v in xs]
+    phixx = [[trig.diff(e, v) for v in xs] for e in phix]
+    phixt = [trig.diff(e, ts) for e in phix]
     phix_dir = [_add([phixx[i][j] * dxs[j] for j in range(nx)]) + phixt[i] * dts for i in range(nx)]
     iv = [ocp.nu + i for i in range(ocp.nv)]
-    hvv = [G.diff(zs[i]).diff(zs[i]) for i in iv] or [zero]
-    g_ineq = [S(g.g) for g in ocp.inequalities] or [zero]
+    hvv = [trig.diff(trig.diff(G, zs[i]), zs[i]) for i in iv] or [zero]
 
-    K = _Kernel(M)
+    K = _Kernel(M, trig)
     sol_a = (As, r)
     sol_nu = (nus, Ha)
     sol_da = (das, minus_dR)
@@ -832,11 +890,11 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")')
         body.append(f"def {sig}:")
         if ret is not None:
-            lines = _straight([("_r", ret)])
+            lines = _straight([("_r", ret)], trig)
             lines[-1] = lines[-1].replace("_r = ", "return ", 1)
             body.extend(lines)
         else:
-            body.extend(_straight(outputs) or ["    pass"])
+            body.extend(_straight(outputs, trig) or ["    pass"])
         body.append("")
         body.append("")
 
@@ -847,7 +905,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     plain("phix(t, x, p, out)", tg("out", phix))
     kernel("hxhu(t, x, u, lmd, p, hx, hu)", [sol_a, sol_nu], tg("hx", hx) + tg("hu", hz))
     kernel("hu(t, x, u, lmd, p, out)", [sol_a, sol_nu], tg("out", hz))
-    plain("L(t, x, u, p)", None, ret=S(ocp.full_stage_cost()))
+    plain("L(t, x, u, p)", None, ret=Lc)
     plain("phi(t, x, p)", None, ret=phi)
     plain("phixx(t, x, p, out)", [(f"out[{i}, {j}]", phixx[i][j]) for i in range(nx) for j in range(nx)])
     plain("phixt(t, x, p, out)", tg("out", phixt))

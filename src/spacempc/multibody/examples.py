@@ -16,11 +16,13 @@ __all__ = ["servicer_system", "servicer_ocp"]
 
 def servicer_system(n_links=2, two=False, orbit=False, name=None, thrusters=4, grasp_damping=(50.0, 50.0, 5.0),
                     joint_damping=0.0, joint_stiffness=0.0, offsets=True, with_body=False,
-                    grasp_stiffness=(1e3, 1e3, 1e2)):
+                    grasp_stiffness=(1e3, 1e3, 1e2), wheel=None):
     """A free-flying servicer base (x, y, th) with an ``n_links`` arm, ``thrusters`` thrusters on
-    the base and a motor on every joint; with ``two``, a passive body grasped by the arms of two
-    such servicers (compliant grasps); with ``with_body`` (one servicer) a passive body grasped
-    by its arm. Off-centre mass centres (``offsets``) exercise every term."""
+    the base (up to 6) and a motor on every joint; with ``two``, a passive body grasped by the
+    arms of two such servicers (compliant grasps); with ``with_body`` (one servicer) a passive
+    body grasped by its arm. Off-centre mass centres (``offsets``) exercise every term.
+    ``wheel``: none (``None``), an ideal reaction-wheel torque on each base (``"torque"``, no
+    state) or a spinning wheel with its angle and rate as states (``"spin"``)."""
     s = PlanarSystem(name or f"serv{n_links}{'x2' if two else ''}", orbit=orbit)
 
     def one(pre):
@@ -34,6 +36,10 @@ def servicer_system(n_links=2, two=False, orbit=False, name=None, thrusters=4, g
                   ((0.0, 0.5), -math.pi / 2), ((0.0, -0.5), math.pi / 2)]
         for pt, d in layout[:thrusters]:
             s.thruster(base, pt, d, 10.0)
+        if wheel is not None:
+            if wheel not in ("torque", "spin"):
+                raise ValueError(f"wheel: expected None, 'torque' or 'spin', got {wheel!r}")
+            s.reaction_wheel(base, 1.0, spin_state=wheel == "spin")
         return base, par
 
     b1, e1 = one("s1")
