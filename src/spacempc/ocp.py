@@ -549,8 +549,10 @@ class OCP:
             parts.append(sp.srepr([(g.name, g.g, g.dummy_weight) for g in self._ineq]))
         if self._a:
             parts.append(repr([s.name for s in self._a]))
-            parts.append(sp.srepr(sp.Matrix(self.mass_matrix)))
-            parts.append(sp.srepr([sp.sympify(e) for e in self.forcing]))
+            # args in SymPy's canonical order, unsorted: sorting them for printing took seconds
+            # for a two-servicer system (implicit problems only, explicit hashes unchanged)
+            parts.append(sp.srepr(sp.Matrix(self.mass_matrix), order="none"))
+            parts.append(sp.srepr([sp.sympify(e) for e in self.forcing], order="none"))
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:20]
 
     def __repr__(self) -> str:
