@@ -451,6 +451,8 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
             for nm, ty, v in zip(argnames, sg.args, args):
                 if isinstance(ty, types.Array):
                     arrays[nm] = (ty, context.make_array(ty)(context, builder, v))
+                elif isinstance(ty, types.Integer):  # the address of a contiguous float64 array
+                    arrays[nm] = (None, builder.inttoptr(v, ir.PointerType(f64)))
                 else:
                     vals[nm] = context.cast(builder, v, ty, types.float64)
 
@@ -470,6 +472,10 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
             def ptr(node):
                 ty, ary = arrays[node.value.id]
                 idx = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+                if ty is None:
+                    if len(idx) != 1:
+                        raise NotImplementedError("2-D element of an array passed by address")
+                    return builder.gep(ary, [ir.Constant(intp, idx[0].value)])
                 return cgutils.get_item_pointer(context, builder, ty, ary, [ir.Constant(intp, i.value) for i in idx])
 
             def ev(n):
@@ -549,6 +555,42 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
     exec(f"def _{name}_ir(typingctx, {', '.join(argnames)}):\n    return make({', '.join(argnames)})",
          {"make": make}, ns)
     return intrinsic(ns[f"_{name}_ir"])
+
+
+def _address_intrinsic():
+    from llvmlite import ir
+    from numba import types
+    from numba.core.errors import TypingError
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def address(typingctx, a):
+        """Address of the data of a C-contiguous float64 array (uint64)."""
+        if not (isinstance(a, types.Array) and a.layout == "C" and a.dtype == types.float64):
+            raise TypingError(f"spacempc kernel: expected a C-contiguous float64 array, got {a}")
+
+        def codegen(context, builder, sig, args):
+            data = context.make_array(sig.args[0])(context, builder, args[0]).data
+            return builder.ptrtoint(data, ir.IntType(64))
+
+        return types.uint64(a), codegen
+
+    return address
+
+
+address = _address_intrinsic()
+
+
+def external_kernel(symbol: str, cf):
+    """Register the compiled C callback ``cf`` (a numba ``cfunc``) under ``symbol`` and return
+    the function type that calls it by that name. Callers then link a call, not the kernel's
+    code: numba optimises the IR of every callee again inside each caller's module, which for
+    the big implicit kernels cost more than compiling them."""
+    import llvmlite.binding as llb
+    from numba import types
+
+    llb.add_symbol(symbol, cf.address)
+    return types.ExternalFunction(symbol, cf._sig)
 
 
 # ---------------------------------------------------------------------------------- kernels
@@ -872,13 +914,26 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         args = [a.strip() for a in args.rstrip(")").split(",")]
         src = "\n".join(K.body(solves, outputs, ind=""))
         if _ir_supported(src):
+            # the kernel: LLVM IR from its Python body, a C callback (cfunc) of float64 scalars
+            # and array addresses, registered under a symbol; the njit wrapper calls it by name
+            scal = {"t", "dt"}
+            ctys = ", ".join("types.float64" if a in scal else "types.uint64" for a in args)
             body.append(f"_{name}_body = \"\"\"\n{src}\n\"\"\"")
             body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(FASTMATH)))")
             body.append("")
             body.append("")
-            body.append("@njit(cache=True, fastmath=FASTMATH)")
-            body.append(f"def {sig}:")
+            body.append(f"@cfunc(types.void({ctys}), cache=True)")
+            body.append(f"def _{name}_c({', '.join(args)}):")
             body.append(f"    _{name}_ir({', '.join(args)})")
+            body.append("")
+            body.append("")
+            body.append(f"_{name}_x = external_kernel(_SYMBOL + {'_' + name!r}, _{name}_c)")
+            body.append("")
+            body.append("")
+            body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")')
+            body.append(f"def {sig}:")
+            cargs = ", ".join(a if a in scal else f"address({a})" for a in args)
+            body.append(f"    _{name}_x({cargs})")
         else:
             body.append("@njit(cache=True, fastmath=FASTMATH)")
             body.append(f"def {sig}:")
@@ -918,5 +973,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     # the residual's pieces, for tests and diagnostics: M (full) and r
     plain("mass_matrix(t, x, p, out)", [(f"out[{i}, {j}]", Mel(i, j)) for i in range(na) for j in range(na)])
     plain("forcing(t, x, u, p, out)", tg("out", r))
-    head = head(ocp) + ["from spacempc._implicit import ir_kernel", "", f"NA = {na}", ""]
+    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel", "",
+                        f"NA = {na}",
+                        "_SYMBOL = 'spacempc_' + __name__.replace('.', '_')", ""]
     return "\n".join(head + body) + _MATRIX_KERNELS
