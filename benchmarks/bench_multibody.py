@@ -1,12 +1,18 @@
 #!/usr/bin/env python
 """Benchmark C/GMRES against IPOPT on planar multibody servicers (implicit dynamics, eq. 1).
 
-For each system (one servicer with 1, 2, 3 arm links; two servicers with 2-link arms grasping a
-passive body; :mod:`spacempc.multibody.examples`, with a speed limit, a joint limit and a
-keep-out disc as general inequalities): the first run (derivation, code generation, numba
-compilation, first update; empty kernel cache), then a closed loop with ideal actuators and
-the RK4 plant, timing every ``update`` of C/GMRES (single shooting, FD and exact) and of
-IPOPT on the same OCP, N = 50, kmax = 5, dt = 0.01 s, growing horizon T_f = 2 s.
+For each system (one servicer with 1, 2, 3 arm links and 4 thrusters; two servicers with
+2-link arms, 5 thrusters and a reaction wheel each grasping a passive body: 13 DOF, nx 26,
+16 inputs; :mod:`spacempc.multibody.examples`, with a speed limit, a joint limit and a keep-out
+disc as general inequalities): the first run (model build, derivation, code generation,
+compilation, first update; fresh process, empty kernel cache) and the cached start (the same
+in a fresh process with that cache), then a closed loop with ideal actuators and the RK4
+plant, timing every ``update`` of C/GMRES (single shooting, FD and exact) and of IPOPT on the
+same OCP, N = 50, kmax = 5, dt = 0.01 s, growing horizon T_f = 2 s. Where the time goes: the
+generated kernels' cost per call (``time.thread_time`` over a compiled loop, median of 7),
+their operation counts (multiplications/divisions, additions, ``sincos`` pairs, read from
+the kernels' printed bodies) and the kernels' share of an update (single/fd evaluates
+F = N (f + hxhu) 3 + kmax times per update).
 
     python benchmarks/bench_multibody.py --out benchmarks/results     # ~15 min on 2 cores
     python benchmarks/bench_multibody.py --systems 2 --duration 1     # one system, quick
@@ -26,23 +32,87 @@ from pathlib import Path
 import numpy as np
 
 SYSTEMS = {"1": (1, False), "2": (2, False), "3": (3, False), "2x2": (2, True)}
+KW = {"2x2": {"thrusters": 5, "wheel": "torque"}}
+KERNELS = ("f", "hxhu", "f_dir", "hxhu_dir")
 
 
-def first_run(key: str) -> float:
-    """Seconds of a fresh subprocess (empty cache): build, derive, compile, init, one update."""
+def _model(key):
+    from spacempc.multibody.examples import servicer_ocp
+
+    n_links, two = SYSTEMS[key]
+    return servicer_ocp(n_links, two=two, **KW.get(key, {}))
+
+
+def kernel_profile(prob) -> dict:
+    """ns per call of the big kernels and their operation counts."""
+    import ast
+
+    from numba import njit
+
+    pm = prob.problem
+    rng = np.random.default_rng(0)
+    nx, nuc = prob.nx, prob.nuc
+    x, z, lm = rng.normal(size=nx) * 0.3, np.abs(rng.normal(size=nuc)), rng.normal(size=nx)
+    dx, dz, dl = rng.normal(size=nx), rng.normal(size=nuc), rng.normal(size=nx)
+    ox, oz, p = np.empty(nx), np.empty(nuc), prob.p_default
+    f, hxhu, f_dir, hxhu_dir = pm.f, pm.hxhu, pm.f_dir, pm.hxhu_dir
+
+    @njit
+    def loop(which, K, x, z, lm, dx, dz, dl, ox, oz, p):
+        for _ in range(K):
+            x[0] += 1e-12
+            if which == 0:
+                f(0.0, x, z, p, ox)
+            elif which == 1:
+                hxhu(0.0, x, z, lm, p, ox, oz)
+            elif which == 2:
+                f_dir(0.0, x, z, p, 0.0, dx, dz, ox)
+            else:
+                hxhu_dir(0.0, x, z, lm, p, 0.0, dx, dz, dl, ox, oz)
+
+    out = {}
+    K = 4000
+    for w, name in enumerate(KERNELS):
+        loop(w, 10, x, z, lm, dx, dz, dl, ox, oz, p)
+        ts = []
+        for _ in range(7):
+            t0 = time.thread_time()
+            loop(w, K, x, z, lm, dx, dz, dl, ox, oz, p)
+            ts.append(time.thread_time() - t0)
+        out[f"{name}_ns"] = 1e9 * float(np.median(ts)) / K
+        src = getattr(pm, f"_{name}_body", "")
+        mul = add = sc = 0
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, ast.BinOp):
+                if isinstance(node.op, (ast.Mult, ast.Div)):
+                    mul += 1
+                elif isinstance(node.op, (ast.Add, ast.Sub)):
+                    add += 1
+            elif isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_sincos":
+                sc += 1
+        out[f"{name}_ops"] = (mul, add, sc)
+    return out
+
+
+def first_run(key: str) -> tuple[float, float]:
+    """Seconds of a fresh subprocess with an empty cache (import, build, derive, compile, init,
+    one update), then of another one with that cache (the cached start)."""
     code = (
         "import time; t0 = time.perf_counter()\n"
         "import numpy as np, spacempc as smp\n"
         "from spacempc.multibody.examples import servicer_ocp\n"
-        f"m = servicer_ocp({SYSTEMS[key][0]}, two={SYSTEMS[key][1]})\n"
+        f"m = servicer_ocp({SYSTEMS[key][0]}, two={SYSTEMS[key][1]}, **{KW.get(key, {})!r})\n"
         "c = smp.CGMRES(m.ocp, smp.Horizon(2.0, 1.0), smp.SolverSettings(dt=0.01, N=50, kmax=5))\n"
         "x = np.zeros(m.ocp.nx); c.init(0.0, x); c.update(0.01, x)\n"
         "print(time.perf_counter() - t0)\n"
     )
+    out = []
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, SPACEMPC_CACHE_DIR=d)
-        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+        for _ in range(2):
+            r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            out.append(float(r.stdout.strip().splitlines()[-1]))
+    return out[0], out[1]
 
 
 def closed_loop(ctrl, prob, duration_s):
@@ -65,22 +135,21 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import spacempc as smp
-    from spacempc.multibody.examples import servicer_ocp
     from spacempc.solver.ipopt import IpoptNMPC
 
     rows = []
     for key in args.systems:
-        n_links, two = SYSTEMS[key]
-        fr = float("nan") if args.no_first_run else first_run(key)
+        fr, cached = (float("nan"),) * 2 if args.no_first_run else first_run(key)
         tic = time.perf_counter()
-        m = servicer_ocp(n_links, two=two)
+        m = _model(key)
         prob = smp.compile_ocp(m.ocp)
         hor = smp.Horizon(2.0, 1.0)
         smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5)).init(0.0, np.zeros(prob.nx))
         in_process_s = time.perf_counter() - tic
         row = {"system": key, "nq": len(m.q), "nx": m.ocp.nx, "nu": m.ocp.nu, "ng": m.ocp.ng,
-               "nuc": m.ocp.nuc, "first_run_s": fr,
+               "nuc": m.ocp.nuc, "first_run_s": fr, "cached_s": cached,
                "in_process_s": in_process_s, "derive_s": prob.derive_s}
+        row.update(kernel_profile(prob))
         for variant in ("fd", "exact"):
             c = smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5, derivatives=variant))
             res = closed_loop(c, prob, args.duration)
@@ -103,6 +172,8 @@ def main(argv=None) -> int:
         ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
         row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
         row["speedup_fd"] = row["ipopt_us"] / row["cg_fd_us"]
+        # the kernels' share of a single/fd update: (3 + kmax) F evaluations of N (f + hxhu)
+        row["kernel_share_fd"] = 8 * 50 * (row["f_ns"] + row["hxhu_ns"]) * 1e-3 / row["cg_fd_us"]
         rows.append(row)
         print(row, flush=True)
 
@@ -122,25 +193,41 @@ def main(argv=None) -> int:
         "base target (1 m, 0.5 m, 0.2 rad); inequalities: base speed <= 0.08 m/s, |q1| <= 1.2 rad, "
         "arm tip outside a 0.4 m disc",
         "- first run: a fresh subprocess with an empty kernel cache: import, build the model, derive, "
-        "generate, numba-compile, init (zero-horizon Newton, warm-up) and one update",
-        "- in-process start: build + compile_ocp + CGMRES init in this process (with an empty cache for "
-        "this code version: derivation (derive s) + numba compilation; with `--no-first-run` the only "
-        "first-run figure)",
+        "generate, compile, init (zero-horizon Newton, warm-up) and one update; cached: the same in "
+        "another fresh subprocess with that cache (import and model build dominate)",
+        "- in-process start: build + compile_ocp + CGMRES init in this process (derive s: the "
+        "derivation alone)",
         "- g_max: the largest inequality value g (<= 0 wanted) along the closed loop (max violation)",
+        "- two servicers: 2-link arms, 5 thrusters and an ideal reaction-wheel torque on each base, "
+        "compliant grasps of a 400 kg body (13 DOF, 10 thrusters + 4 joint motors + 2 wheels)",
         "",
-        "| system | nq | nx | nu | ng | first run s | in-process start s (derive s) | C/GMRES fd median us (p90) | exact median us (p90) | "
-        "IPOPT median us | speed-up (fd) | max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| system | nq | nx | nu | ng | first run s | cached start s | in-process start s (derive s) | "
+        "C/GMRES fd median us (p90) | exact median us (p90) | IPOPT median us | speed-up (fd) | "
+        "max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {"1": "servicer, 1 link", "2": "servicer, 2 links", "3": "servicer, 3 links",
-             "2x2": "2 servicers (2 links) + body"}
+             "2x2": "2 servicers (2 links, wheel) + body"}
     for r in rows:
         lines.append(
             f"| {names[r['system']]} | {r['nq']} | {r['nx']} | {r['nu']} | {r['ng']} | {r['first_run_s']:.1f} | "
-            f"{r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
+            f"{r['cached_s']:.1f} | {r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
             f"{r['cg_fd_us']:.0f} ({r['cg_fd_p90_us']:.0f}) | {r['cg_exact_us']:.0f} ({r['cg_exact_p90_us']:.0f}) | "
             f"{r['ipopt_us']:.0f} | {r['speedup_fd']:.0f}x | {r['cg_fd_res']:.1e} / {r['cg_exact_res']:.1e} | "
             f"{r['cg_fd_gmax']:.1e} / {r['cg_exact_gmax']:.1e} |")
+    lines += [
+        "",
+        "Where the time goes: generated kernels per call (ns, `time.thread_time` over a compiled loop, "
+        "median of 7) and their operations (multiplications and divisions / additions and "
+        "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
+        "single/fd update = 8 F evaluations x N (f + hxhu) / median update.",
+        "",
+        "| system | f ns (ops) | hxhu ns (ops) | f_dir ns (ops) | hxhu_dir ns (ops) | kernels' share of an fd update |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cells = [f"{r[k + '_ns']:.0f} ({'/'.join(str(v) for v in r[k + '_ops'])})" for k in KERNELS]
+        lines.append(f"| {names[r['system']]} | " + " | ".join(cells) + f" | {100 * r['kernel_share_fd']:.0f} % |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

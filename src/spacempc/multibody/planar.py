@@ -579,7 +579,7 @@ class PlanarSystem:
 
         H = sp.zeros(n, n)
         Qv = sp.zeros(n, 1)
-        px_, py_, Lz = sp.Integer(0), sp.Integer(0), sp.Integer(0)
+        px_, py_, Lz, T = sp.Integer(0), sp.Integer(0), sp.Integer(0), sp.Integer(0)
         rc_all = {}
         Cv = sp.zeros(n, 1)
         nmot = par("n", self.mean_motion, "rad/s") if self.orbit else None
@@ -604,6 +604,7 @@ class PlanarSystem:
             px_ += pb["m"] * vc.comp(0)
             py_ += pb["m"] * vc.comp(1)
             Lz += pb["m"] * rc.cross(vc) + pb["I"] * om
+            T += (pb["m"] * vc.dot(vc) + pb["I"] * om**2) / 2
             if nmot is not None:
                 Fo = _PVec.local(0, 3 * nmot**2 * rc.comp(0) + 2 * nmot * vc.comp(1), -2 * nmot * vc.comp(0))
                 for j in range(n):
@@ -611,8 +612,7 @@ class PlanarSystem:
         for i in range(n):
             for j in range(i + 1, n):
                 H[i, j] = H[j, i]
-        qdv = sp.Matrix(qd)
-        T = (qdv.T * H * qdv)[0] / 2
+
         V = sp.Integer(0)
         for b in self.bodies:
             if b.kind == "revolute":
@@ -629,10 +629,11 @@ class PlanarSystem:
             ph = phis[g.b.name]
             rel = (at(g.a, (pg["ax"], pg["ay"])) - at(g.b, (pg["bx"], pg["by"]))).rotate(-ph)
             d = [rel.comp(0), rel.comp(1), phis[g.a.name] - ph - pg["th0"]]
+            drel = [rel.diff(qj) for qj in q]
+            Jds = [[dr.comp(0) for dr in drel], [dr.comp(1) for dr in drel], [sp.diff(d[2], qj) for qj in q]]
             K = [pg["kx"], pg["ky"], pg["kth"]]
             Cg = [pg["cx"], pg["cy"], pg["cth"]]
-            for di, ki, ci in zip(d, K, Cg):
-                Jd = [sp.diff(di, qj) for qj in q]
+            for di, ki, ci, Jd in zip(d, K, Cg, Jds):
                 dd = sum(Jd[j] * qd[j] for j in range(n))
                 f_ = ki * di + ci * dd
                 for j in range(n):

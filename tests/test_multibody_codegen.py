@@ -1,0 +1,146 @@
+"""The implicit-dynamics code generator's pieces against independent answers: the polynomial
+sincos against the C library, the angle-pair rewrite of sin/cos against SymPy, the LLVM-IR
+kernels against the same Python body compiled by numba, and a derivation that prints the same
+source in every process."""
+
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import symengine as se
+import sympy as sp
+from numba import njit
+
+from spacempc import _implicit as imp
+from spacempc._jit import FASTMATH
+
+ANGLES = np.concatenate([
+    np.linspace(-20.0, 20.0, 4001),
+    np.array([k * math.pi / 4 + d for k in range(-16, 17) for d in (-1e-12, 0.0, 1e-12)]),
+    np.random.default_rng(0).uniform(-1e4, 1e4, 2000),
+    np.array([1e5 - 1.0, 1e5 + 1.0, 3e7, -1e9, 0.0, -0.0]),
+])
+
+
+def _numba_sincos():
+    ns = {"njit": njit, "FASTMATH": FASTMATH, "math": math}
+    exec(imp.SINCOS_SOURCE.replace("cache=True", "cache=False"), ns)
+    f = ns["_sincos"]
+
+    @njit
+    def many(a, out):
+        for i in range(a.shape[0]):
+            out[i, 0], out[i, 1] = f(a[i])
+
+    return many
+
+
+def _ir_sincos():
+    kern = imp.ir_kernel("sc", ("x", "out"), "s, c = _sincos(x[0])\nout[0] = s\nout[1] = c\n", tuple(sorted(FASTMATH)))
+
+    @njit
+    def many(a, out):
+        for i in range(a.shape[0]):
+            kern(a[i:i + 1], out[i])
+
+    return many
+
+
+@pytest.mark.parametrize("make", [_numba_sincos, _ir_sincos], ids=["numba", "llvm-ir"])
+def test_sincos_matches_the_c_library(make):
+    out = np.empty((ANGLES.size, 2))
+    make()(ANGLES, out)
+    ref = np.stack([np.sin(ANGLES), np.cos(ANGLES)], axis=1)
+    # absolute error within a few units of the last place of 1 (the reduction by pi/2 in
+    # three parts keeps it there up to |a| = 1e5; beyond, the library functions are used)
+    assert np.max(np.abs(out - ref)) < 4e-16
+    assert np.all(out[ANGLES == 0.0, 0] == 0.0) and np.all(out[ANGLES == 0.0, 1] == 1.0)
+
+
+def test_angle_pairs_reproduce_sympy():
+    q1, q2, th, off, d, w = se.symbols("q1 q2 th off d w")
+    exprs = [
+        se.cos(th + q1 + off) * se.sin(q2 - q1 - off) + se.sin(th + d),
+        se.cos(2 * th + q2) - se.sin(q2 + se.pi / 2) * se.cos(th - q1 - off + 0.3),
+        se.sin(0.5 * w + q1) * w + se.cos(q1 * q2),  # non-integer combination; non-linear argument
+        se.sin(th) ** 2 + se.cos(-th + d - se.pi),
+    ]
+    trig = imp._Trig(exprs)
+    subbed = [trig.sub(e) for e in exprs]
+    # only the non-linear argument keeps its library call
+    assert [sorted(map(str, e.atoms(se.sin, se.cos))) for e in subbed] == [[], [], ["cos(q1*q2)"], []]
+    rng = np.random.default_rng(1)
+    names = {str(v) for e in subbed for v in e.free_symbols}
+    for _ in range(5):
+        vals = {str(v): float(rng.uniform(-4, 4)) for v in (q1, q2, th, off, d, w)}
+        env = dict(vals, _sincos=lambda a: (math.sin(a), math.cos(a)), math=math)
+        for line in trig.lines(names, ""):
+            exec(line, env)
+        for e, s in zip(exprs, subbed):
+            ref = float(sp.sympify(e).subs(vals).evalf(30))
+            got = eval(imp._pr(s), env)
+            assert got == pytest.approx(ref, rel=1e-13, abs=1e-13)
+    # derivatives through the pairs equal SymPy's of the original expressions
+    for e, s in zip(exprs, subbed):
+        for v in (q1, th, w):
+            de = sp.diff(sp.sympify(e), sp.Symbol(str(v)))
+            ds = trig.diff(s, v)
+            vals = {str(x): float(rng.uniform(-4, 4)) for x in (q1, q2, th, off, d, w)}
+            env = dict(vals, _sincos=lambda a: (math.sin(a), math.cos(a)), math=math)
+            for line in trig.lines({str(x) for x in ds.free_symbols}, ""):
+                exec(line, env)
+            assert eval(imp._pr(ds), env) == pytest.approx(float(de.subs(vals).evalf(30)), rel=1e-12, abs=1e-12)
+
+
+def test_ir_kernel_equals_numba_on_the_same_body():
+    from mb_models import servicer_ocp
+    from spacempc import codegen
+
+    m = servicer_ocp(1, constraints=False)
+    src = codegen._derive(m.ocp).source.replace("cache=True", "cache=False")
+    ns: dict = {"__name__": "spacempc_test_ir_kernel"}
+    exec(compile(src, "<generated>", "exec"), ns)
+    body = ns["_hxhu_body"]
+    ref_src = "def hxhu_py(t, x, u, lmd, p, hx, hu):\n" + "".join("    " + ln + "\n" for ln in body.splitlines() if ln)
+    env = {"math": math, "_sincos": ns["_sincos"]}
+    exec(ref_src, env)
+    ref = njit(fastmath=FASTMATH)(env["hxhu_py"])
+    rng = np.random.default_rng(2)
+    ocp = m.ocp
+    for _ in range(5):
+        x, z, lm = rng.normal(size=ocp.nx), rng.normal(size=ocp.nuc), rng.normal(size=ocp.nx)
+        p = ocp.param_defaults * (1 + 0.1 * rng.normal(size=ocp.np))
+        a = [np.empty(ocp.nx), np.empty(ocp.nuc)]
+        b = [np.empty(ocp.nx), np.empty(ocp.nuc)]
+        ns["hxhu"](0.3, x, z, lm, p, *a)
+        ref(0.3, x, z, lm, p, *b)
+        for u, v in zip(a, b):
+            np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(v).max()))
+
+
+def test_kernel_rejects_non_contiguous_arrays():
+    from mb_models import servicer_ocp
+    import spacempc as smp
+
+    prob = smp.compile_ocp(servicer_ocp(1, constraints=False).ocp)
+    x = np.zeros(2 * prob.nx)[::2]
+    with pytest.raises(Exception, match="C-contiguous"):
+        prob.f(0.0, x, np.zeros(prob.nuc), prob.p_default, np.zeros(prob.nx))
+
+
+def test_generated_source_is_the_same_in_every_process():
+    code = (
+        "import hashlib\n"
+        "from spacempc.multibody.examples import servicer_ocp\n"
+        "from spacempc import codegen\n"
+        "print(hashlib.sha256(codegen._derive(servicer_ocp(2).ocp).source.encode()).hexdigest())\n"
+    )
+    outs = set()
+    for seed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        outs.add(r.stdout.strip())
+    assert len(outs) == 1
