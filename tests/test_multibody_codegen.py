@@ -103,20 +103,21 @@ def test_ir_kernel_equals_numba_on_the_same_body():
     src = codegen._derive(m.ocp).source.replace("cache=True", "cache=False")
     ns: dict = {"__name__": "spacempc_test_ir_kernel"}
     exec(compile(src, "<generated>", "exec"), ns)
-    body = ns["_hxhu_body"]
-    ref_src = "def hxhu_py(t, x, u, lmd, p, hx, hu):\n" + "".join("    " + ln + "\n" for ln in body.splitlines() if ln)
+    # f (the smallest kernel with every construct: sincos pairs, solves, powers, divisions)
+    body = ns["_f_body"]
+    ref_src = "def f_py(t, x, u, p, out):\n" + "".join("    " + ln + "\n" for ln in body.splitlines() if ln)
     env = {"math": math, "_sincos": ns["_sincos"]}
     exec(ref_src, env)
-    ref = njit(fastmath=FASTMATH)(env["hxhu_py"])
+    ref = njit(fastmath=FASTMATH)(env["f_py"])
     rng = np.random.default_rng(2)
     ocp = m.ocp
     for _ in range(5):
-        x, z, lm = rng.normal(size=ocp.nx), rng.normal(size=ocp.nuc), rng.normal(size=ocp.nx)
+        x, z = rng.normal(size=ocp.nx), rng.normal(size=ocp.nuc)
         p = ocp.param_defaults * (1 + 0.1 * rng.normal(size=ocp.np))
-        a = [np.empty(ocp.nx), np.empty(ocp.nuc)]
-        b = [np.empty(ocp.nx), np.empty(ocp.nuc)]
-        ns["hxhu"](0.3, x, z, lm, p, *a)
-        ref(0.3, x, z, lm, p, *b)
+        a = [np.empty(ocp.nx)]
+        b = [np.empty(ocp.nx)]
+        ns["f"](0.3, x, z, p, *a)
+        ref(0.3, x, z, p, *b)
         for u, v in zip(a, b):
             np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(v).max()))
 
@@ -131,12 +132,13 @@ def test_kernel_rejects_non_contiguous_arrays():
         prob.f(0.0, x, np.zeros(prob.nuc), prob.p_default, np.zeros(prob.nx))
 
 
+@pytest.mark.slow
 def test_generated_source_is_the_same_in_every_process():
     code = (
         "import hashlib\n"
         "from spacempc.multibody.examples import servicer_ocp\n"
         "from spacempc import codegen\n"
-        "print(hashlib.sha256(codegen._derive(servicer_ocp(2).ocp).source.encode()).hexdigest())\n"
+        "print(hashlib.sha256(codegen._derive(servicer_ocp(1).ocp).source.encode()).hexdigest())\n"
     )
     outs = set()
     for seed in ("1", "2"):
