@@ -124,6 +124,21 @@ def closed_loop(ctrl, prob, duration_s):
     return res
 
 
+def cpu_update_us(ctrl, res, n=60) -> float:
+    """Median CPU time (``time.thread_time``, not counting time the OS gives other processes)
+    of ``n`` further updates from the closed loop's last state: the figure that load on a
+    shared machine inflates least."""
+    x = np.asarray(res.x[-1], dtype=float)
+    t = float(res.t[-1])
+    ts = []
+    for _ in range(n):
+        t += ctrl.dt
+        t0 = time.thread_time()
+        ctrl.update(t, x)
+        ts.append(time.thread_time() - t0)
+    return 1e6 * float(np.median(ts))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
@@ -156,6 +171,7 @@ def main(argv=None) -> int:
             ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
             row[f"cg_{variant}_us"] = 1e6 * float(np.median(ut))
             row[f"cg_{variant}_p90_us"] = 1e6 * float(np.percentile(ut, 90))
+            row[f"cg_{variant}_cpu_us"] = cpu_update_us(c, res)
             row[f"cg_{variant}_res"] = float(np.nanmax(res.residual[len(res.residual) // 5:]))
             row[f"cg_{variant}_ok"] = all(s == "ok" for s in res.status)
             # the worst inequality along the closed loop (g <= 0 wanted)
@@ -171,9 +187,10 @@ def main(argv=None) -> int:
         res = closed_loop(ip, prob, args.ipopt_duration)
         ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
         row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
+        row["ipopt_cpu_us"] = cpu_update_us(ip, res, n=5)
         row["speedup_fd"] = row["ipopt_us"] / row["cg_fd_us"]
         # the kernels' share of a single/fd update: (3 + kmax) F evaluations of N (f + hxhu)
-        row["kernel_share_fd"] = 8 * 50 * (row["f_ns"] + row["hxhu_ns"]) * 1e-3 / row["cg_fd_us"]
+        row["kernel_share_fd"] = 8 * 50 * (row["f_ns"] + row["hxhu_ns"]) * 1e-3 / row["cg_fd_cpu_us"]
         rows.append(row)
         print(row, flush=True)
 
@@ -201,10 +218,14 @@ def main(argv=None) -> int:
         "- two servicers: 2-link arms, 5 thrusters and an ideal reaction-wheel torque on each base, "
         "compliant grasps of a 400 kg body (13 DOF, 10 thrusters + 4 joint motors + 2 wheels)",
         "",
+        "- CPU us: median `time.thread_time` of 60 further updates (IPOPT: 5) from the closed loop's "
+        "last state, the figure least inflated by other processes; wall us: median (p90) of the "
+        "closed loop's update times",
+        "",
         "| system | nq | nx | nu | ng | first run s | cached start s | in-process start s (derive s) | "
-        "C/GMRES fd median us (p90) | exact median us (p90) | IPOPT median us | speed-up (fd) | "
-        "max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "C/GMRES fd CPU us | fd wall us (p90) | exact CPU us | exact wall us (p90) | IPOPT CPU us (wall) | "
+        "speed-up fd (CPU) | max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {"1": "servicer, 1 link", "2": "servicer, 2 links", "3": "servicer, 3 links",
              "2x2": "2 servicers (2 links, wheel) + body"}
@@ -212,15 +233,17 @@ def main(argv=None) -> int:
         lines.append(
             f"| {names[r['system']]} | {r['nq']} | {r['nx']} | {r['nu']} | {r['ng']} | {r['first_run_s']:.1f} | "
             f"{r['cached_s']:.1f} | {r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
-            f"{r['cg_fd_us']:.0f} ({r['cg_fd_p90_us']:.0f}) | {r['cg_exact_us']:.0f} ({r['cg_exact_p90_us']:.0f}) | "
-            f"{r['ipopt_us']:.0f} | {r['speedup_fd']:.0f}x | {r['cg_fd_res']:.1e} / {r['cg_exact_res']:.1e} | "
+            f"{r['cg_fd_cpu_us']:.0f} | {r['cg_fd_us']:.0f} ({r['cg_fd_p90_us']:.0f}) | "
+            f"{r['cg_exact_cpu_us']:.0f} | {r['cg_exact_us']:.0f} ({r['cg_exact_p90_us']:.0f}) | "
+            f"{r['ipopt_cpu_us']:.0f} ({r['ipopt_us']:.0f}) | {r['ipopt_cpu_us'] / r['cg_fd_cpu_us']:.0f}x | "
+            f"{r['cg_fd_res']:.1e} / {r['cg_exact_res']:.1e} | "
             f"{r['cg_fd_gmax']:.1e} / {r['cg_exact_gmax']:.1e} |")
     lines += [
         "",
         "Where the time goes: generated kernels per call (ns, `time.thread_time` over a compiled loop, "
         "median of 7) and their operations (multiplications and divisions / additions and "
         "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
-        "single/fd update = 8 F evaluations x N (f + hxhu) / median update.",
+        "single/fd update = 8 F evaluations x N (f + hxhu) / fd CPU us.",
         "",
         "| system | f ns (ops) | hxhu ns (ops) | f_dir ns (ops) | hxhu_dir ns (ops) | kernels' share of an fd update |",
         "|---|---|---|---|---|---|",
