@@ -94,9 +94,9 @@ def kernel_profile(prob) -> dict:
     return out
 
 
-def first_run(key: str) -> tuple[float, float]:
-    """Seconds of a fresh subprocess with an empty cache (import, build, derive, compile, init,
-    one update), then of another one with that cache (the cached start)."""
+def first_run(key: str) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(wall, CPU) seconds of a fresh subprocess with an empty cache (import, build, derive,
+    compile, init, one update), then of another one with that cache (the cached start)."""
     code = (
         "import time; t0 = time.perf_counter()\n"
         "import numpy as np, spacempc as smp\n"
@@ -106,12 +106,17 @@ def first_run(key: str) -> tuple[float, float]:
         "x = np.zeros(m.ocp.nx); c.init(0.0, x); c.update(0.01, x)\n"
         "print(time.perf_counter() - t0)\n"
     )
+    import resource
+
     out = []
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, SPACEMPC_CACHE_DIR=d)
         for _ in range(2):
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-            out.append(float(r.stdout.strip().splitlines()[-1]))
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            out.append((float(r.stdout.strip().splitlines()[-1]), cpu))
     return out[0], out[1]
 
 
@@ -154,7 +159,7 @@ def main(argv=None) -> int:
 
     rows = []
     for key in args.systems:
-        fr, cached = (float("nan"),) * 2 if args.no_first_run else first_run(key)
+        fr, cached = ((float("nan"),) * 2,) * 2 if args.no_first_run else first_run(key)
         tic = time.perf_counter()
         m = _model(key)
         prob = smp.compile_ocp(m.ocp)
@@ -210,7 +215,8 @@ def main(argv=None) -> int:
         "base target (1 m, 0.5 m, 0.2 rad); inequalities: base speed <= 0.08 m/s, |q1| <= 1.2 rad, "
         "arm tip outside a 0.4 m disc",
         "- first run: a fresh subprocess with an empty kernel cache: import, build the model, derive, "
-        "generate, compile, init (zero-horizon Newton, warm-up) and one update; cached: the same in "
+        "generate, compile, init (zero-horizon Newton, warm-up) and one update, wall-clock and CPU "
+        "(user + system) seconds; cached: the same in "
         "another fresh subprocess with that cache (import and model build dominate)",
         "- in-process start: build + compile_ocp + CGMRES init in this process (derive s: the "
         "derivation alone)",
@@ -222,7 +228,7 @@ def main(argv=None) -> int:
         "last state, the figure least inflated by other processes; wall us: median (p90) of the "
         "closed loop's update times",
         "",
-        "| system | nq | nx | nu | ng | first run s | cached start s | in-process start s (derive s) | "
+        "| system | nq | nx | nu | ng | first run s wall (CPU) | cached start s wall (CPU) | in-process start s (derive s) | "
         "C/GMRES fd CPU us | fd wall us (p90) | exact CPU us | exact wall us (p90) | IPOPT CPU us (wall) | "
         "speed-up fd (CPU) | max ||F|| (after 20 %) fd / exact | g_max fd / exact |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -231,8 +237,9 @@ def main(argv=None) -> int:
              "2x2": "2 servicers (2 links, wheel) + body"}
     for r in rows:
         lines.append(
-            f"| {names[r['system']]} | {r['nq']} | {r['nx']} | {r['nu']} | {r['ng']} | {r['first_run_s']:.1f} | "
-            f"{r['cached_s']:.1f} | {r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
+            f"| {names[r['system']]} | {r['nq']} | {r['nx']} | {r['nu']} | {r['ng']} | "
+            f"{r['first_run_s'][0]:.1f} ({r['first_run_s'][1]:.1f}) | {r['cached_s'][0]:.1f} ({r['cached_s'][1]:.1f}) | "
+            f"{r['in_process_s']:.1f} ({r['derive_s']:.1f}) | "
             f"{r['cg_fd_cpu_us']:.0f} | {r['cg_fd_us']:.0f} ({r['cg_fd_p90_us']:.0f}) | "
             f"{r['cg_exact_cpu_us']:.0f} | {r['cg_exact_us']:.0f} ({r['cg_exact_p90_us']:.0f}) | "
             f"{r['ipopt_cpu_us']:.0f} ({r['ipopt_us']:.0f}) | {r['ipopt_cpu_us'] / r['cg_fd_cpu_us']:.0f}x | "
