@@ -43,6 +43,9 @@ class Built:
         if s.task.gap_m is not None:
             meta["nominal_gap_m"] = s.task.gap_m
         meta["isp_s"] = s.actuator.isp_s
+        if s.spec.planar:  # what the planar figures draw (sizes, lengths)
+            meta["model_values"] = {k: (list(v) if isinstance(v, tuple) else v)
+                                    for k, v in s.model.model_dump().items()}
         return meta
 
     def simulate(self):
@@ -51,11 +54,49 @@ class Built:
 
         check_memory(self.scenario, substeps=int(getattr(self.actuator, "substeps", 1) or 1))
         every = self.scenario.simulation.record_every
-        return simulate(
+        result = simulate(
             self.controller, self.plant, self.actuator, self.x0.copy(), self.duration_s,
             x_target=self.x_target.copy(), meta=self.meta, record_every=every,
             objective=self.task if every > 1 else None,
         )
+        spec = self.scenario.spec
+        if spec.planar:  # columns named after the coordinates with their units, and each actuator
+            result.state_names = list(spec.state_names)
+            result.input_names = list(spec.input_names)
+        if every == 1:
+            result.meta.update(monitored(self.ocp, result))
+        return result
+
+
+def monitored(ocp, result) -> dict:
+    """What the metrics read from the OCP over a run (every sample, nominal parameters):
+    ``max_constraint_violation`` (largest general-inequality value ``g(x, u, p)``, 0 when
+    ``g <= 0`` throughout; in the inequality's own units) when the OCP has inequalities, and the
+    maxima of the model's ``ocp.monitors`` expressions (e.g. ``grasp_force_N``: key
+    ``max_grasp_force_N``), plus ``max_joint_torque_Nm`` over the inputs named ``tau_joint*``."""
+    import numpy as np
+    import sympy as sp
+
+    out: dict = {}
+    n = result.n
+    if not n:
+        return out
+    xs = [result.x[:, i] for i in range(result.nx)]
+    us = [result.u[:, i] for i in range(result.nu)]
+    p = [float(v) for v in ocp.param_defaults]
+    ineq = list(getattr(ocp, "inequalities", []) or [])
+    if ineq:
+        f = sp.lambdify([ocp.x, ocp.u, ocp.p], [q.g for q in ineq], "numpy")
+        g = np.array([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in f(xs, us, p)])
+        out["max_constraint_violation"] = max(0.0, float(np.nanmax(g))) if np.isfinite(g).any() else None
+    for name, exprs in (getattr(ocp, "monitors", None) or {}).items():
+        f = sp.lambdify([ocp.x, ocp.p], list(exprs), "numpy")
+        v = np.array([np.broadcast_to(np.asarray(e, dtype=float), (n,)) for e in f(xs, p)])
+        out[f"max_{name}"] = float(np.nanmax(np.abs(v))) if np.isfinite(v).any() else None
+    joints = [i for i, nm in enumerate(result.input_names) if nm.startswith("tau_joint")]
+    if joints:
+        out["max_joint_torque_Nm"] = float(np.max(np.abs(result.u_profile[:, joints])))
+    return out
 
 
 #: Bytes one recorded sample costs through the run and its saving (arrays of the result, the
@@ -253,9 +294,22 @@ def build_actuator(scenario: Scenario):
     from spacempc.sim import actuators
 
     a = scenario.actuator
+    spec = scenario.spec
     if a.kind == "ideal":
         return actuators.Ideal()
-    timing = dict(directions=(+1, -1), min_on_s=a.min_on_s, min_off_s=a.min_off_s, isp_s=a.isp_s)
+    thr = spec.thruster_inputs
+    if thr is not None and len(thr) < spec.nu:  # thrusters modulated, torques applied as commanded
+        mod = _modulator(a, (+1,) * len(thr))
+        return actuators.Mixed(mod, thr, spec.nu, lower=scenario.bounds.u_min_N,
+                               upper=scenario.bounds.u_max_N)
+    return _modulator(a, (+1,) * spec.nu if thr is not None else (+1, -1))
+
+
+def _modulator(a, directions):
+    """The modulator of ``actuator.kind`` for thrusters pushing along ``directions``."""
+    from spacempc.sim import actuators
+
+    timing = dict(directions=directions, min_on_s=a.min_on_s, min_off_s=a.min_off_s, isp_s=a.isp_s)
     if a.kind == "schmitt":
         return actuators.Schmitt(u_max=a.u_max_N, on_N=a.deadband_N, off_N=a.off_N, **timing)
     if a.kind == "pwpf":
@@ -292,6 +346,15 @@ def build_task(scenario: Scenario):
 
     s = scenario
     i = s.passive_position_index
+    spec = s.spec
+    if spec.planar:
+        x0, xt = s.task.x0, s.task.x_target
+        return Objective(
+            passive_index=i, target_m=xt[i], start_m=x0[i], planar=True, target_y_m=xt[i + 1],
+            start_y_m=x0[i + 1], target_attitude_rad=xt[i + 2], tolerance_m=s.task.tolerance_m,
+            tolerance_deg=s.task.tolerance_deg, rest_speed_mps=s.task.rest_speed_m_per_s,
+            rest_rate_deg_s=s.task.rest_rate_deg_per_s, thrusters=spec.thruster_inputs,
+            separations=spec.separation_pairs, opposing=(), band=s.task.settle_band)
     return Objective(
         passive_index=i,
         target_m=s.task.x_target[i],

@@ -191,6 +191,10 @@ class Scenario(BaseModel):
                 "expected 0 with cost.input_mode = 'signed' (one signed input has no opposing pair), "
                 f"got {num(self.cost.w_opposing)}", key="cost.w_opposing")
         sim = self.simulation
+        if spec.planar and sim.record_every > 1:
+            raise ScenarioError(
+                f"expected 1 for a planar model (its metrics need every sample), got {sim.record_every}",
+                key="simulation.record_every")
         if sim.duration_s < sim.dt_s:
             raise ScenarioError(
                 f"expected at least one sample (>= simulation.dt_s = {num(sim.dt_s)} s), "

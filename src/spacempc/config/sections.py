@@ -30,7 +30,15 @@ class TaskSection(Section):
     gap_m: float | None = key(None, unit="m", ge=0.0, models=True,
                               doc="desired gaps x1 - x3 and x3 - x5 in the w_gap cost term")
     settle_band: float = key(0.02, unit="-", gt=0.0, lt=1.0,
-                             doc="settling band of the metrics, fraction of the move")
+                             doc="settling band of the metrics, fraction of the move (1-D models)")
+    tolerance_m: float = key(0.1, unit="m", gt=0.0, models=True,
+                             doc="planar: settled when the passive body is this close to its target position")
+    tolerance_deg: float = key(1.0, unit="deg", gt=0.0, models=True,
+                               doc="planar: ... and its attitude this close to the target attitude")
+    rest_speed_m_per_s: float = key(0.01, unit="m/s", gt=0.0, models=True,
+                                    doc="planar: at rest at the end below this speed of the passive body")
+    rest_rate_deg_per_s: float = key(0.1, unit="deg/s", gt=0.0, models=True,
+                                     doc="planar: ... and below this turn rate")
 
 
 class CostSection(Section):

@@ -88,6 +88,19 @@ class ModelSpec:
         ``[faults]`` scale key -> OCP parameter names it scales, one per element.
     figures : tuple of str
         The figures of :mod:`spacempc.plotting` it wants.
+    planar : bool
+        A planar multibody model (:mod:`spacempc.models.planar`): states ``(q, q')`` with the
+        tracked body's ``x, y, theta`` first; metrics measure the planar position and attitude
+        errors, the actuator applies ON-OFF only to :attr:`thruster_inputs`.
+    thruster_inputs : tuple of int, optional
+        Inputs that are thrusters (one-way, ``[0, u_max]``: modulated by the actuator, counted
+        in impulse and firings); None: every input (the 1-D models' +x / -x pair).
+    separation_pairs : tuple of (int, int, int, int)
+        ``(ix_a, iy_a, ix_b, iy_b)`` state indices of two points whose distance the metrics watch
+        (``min_separation_m``).
+    owns : tuple of str
+        More dotted keys of shared sections (declared ``models=True``) that this model has
+        without passing them to its builder (e.g. the planar metrics' tolerances).
     """
 
     name: str
@@ -107,6 +120,10 @@ class ModelSpec:
     shared_kwargs: Mapping[str, str] = field(default_factory=dict)
     fault_params: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     figures: tuple[str, ...] = ("positions", "velocities", "u_mpc", "actuator", "residual")
+    planar: bool = False
+    thruster_inputs: tuple[int, ...] | None = None
+    separation_pairs: tuple[tuple[int, int, int, int], ...] = ()
+    owns: tuple[str, ...] = ()
 
     def __post_init__(self):
         n = len(self.state_names)
@@ -147,7 +164,8 @@ class ModelSpec:
     def owned_keys(self) -> frozenset[str]:
         """Dotted keys of shared sections that this model has (its shared builder keywords and
         fault scales); a key declared ``models=True`` applies only to the models owning it."""
-        return frozenset(self.shared_kwargs.values()) | frozenset(f"faults.{k}" for k in self.fault_params)
+        return (frozenset(self.shared_kwargs.values()) | frozenset(f"faults.{k}" for k in self.fault_params)
+                | frozenset(self.owns))
 
     @property
     def tracked_position_index(self) -> int:

@@ -62,7 +62,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Actuator", "Ideal", "OnOffDeadband", "Schmitt", "PWPF", "PWM", "SignedToPair",
+__all__ = ["Actuator", "Ideal", "OnOffDeadband", "Schmitt", "PWPF", "PWM", "SignedToPair", "Mixed",
            "G0_M_PER_S2", "propellant_kg", "pwpf_duty_cycle"]
 
 #: Standard gravity g0 (m/s^2), for propellant mass from impulse and specific impulse.
@@ -756,3 +756,58 @@ class SignedToPair:
 
     def __repr__(self) -> str:
         return f"SignedToPair({type(self.inner).__name__})"
+
+
+class Mixed(Actuator):
+    """Some inputs through a modulator (the thrusters), the others applied as commanded (joint
+    motors, reaction wheels: continuous torques), e.g. a planar servicer's ON-OFF thrusters
+    beside its continuous motors.
+
+    Parameters
+    ----------
+    modulator : Actuator
+        Applied to the inputs ``modulated`` (in that order); its ``substeps`` is this actuator's.
+    modulated : sequence of int
+        Input indices the modulator drives.
+    nu : int
+        Number of inputs.
+    lower, upper : sequence of float, optional
+        Box (N or N m) the pass-through inputs are clipped to (one value per input; only the
+        pass-through entries are used).
+
+    Examples
+    --------
+    >>> act = Mixed(OnOffDeadband(u_max=50.0, deadband=5.0, directions=(1, 1)), [0, 1], 3)
+    >>> act.apply(0.0, [6.0, 1.0, -2.5], 0.01)
+    array([[50. ,  0. , -2.5]])
+    """
+
+    def __init__(self, modulator: Actuator, modulated, nu: int, lower=None, upper=None):
+        if not isinstance(modulator, Actuator):
+            raise TypeError(f"modulator: expected an Actuator, got {type(modulator).__name__}")
+        super().__init__(nu=nu, isp_s=modulator.isp_s)
+        idx = [int(i) for i in modulated]
+        if not idx or len(set(idx)) != len(idx) or any(not 0 <= i < self.nu for i in idx):
+            raise ValueError(f"modulated: expected distinct input indices in [0, {self.nu}), got {modulated!r}")
+        self.modulator = modulator
+        self.modulated = np.array(idx, dtype=int)
+        self.passed = np.array([i for i in range(self.nu) if i not in idx], dtype=int)
+        self.substeps = int(modulator.substeps)
+        lo = np.full(self.nu, -np.inf) if lower is None else np.asarray(lower, dtype=float).reshape(-1)
+        hi = np.full(self.nu, np.inf) if upper is None else np.asarray(upper, dtype=float).reshape(-1)
+        if lo.size != self.nu or hi.size != self.nu or np.any(lo > hi):
+            raise ValueError(f"lower/upper: expected {self.nu} values each with lower <= upper, got {lower!r}, {upper!r}")
+        self.lower, self.upper = lo, hi
+
+    def _reset(self):
+        self.modulator.reset()
+
+    def _apply(self, t, u, dt):
+        out = np.empty((self.substeps, self.nu))
+        out[:, self.modulated] = self.modulator.apply(t, u[self.modulated], dt)
+        if self.passed.size:
+            out[:, self.passed] = np.clip(u[self.passed], self.lower[self.passed], self.upper[self.passed])[None, :]
+        return out
+
+    def __repr__(self) -> str:
+        return f"Mixed({self.modulator!r}, {self.modulated.tolist()}, {self.nu})"

@@ -54,6 +54,21 @@ class Objective:
         range are ignored.
     on_threshold_N : float, default 1e-9
         A thruster counts as on when ``|force| > on_threshold_N`` (N).
+    planar : bool, default False
+        A planar model (:mod:`spacempc.models.planar`): the tracked body's ``x, y, theta`` are
+        states ``passive_index, passive_index + 1, passive_index + 2`` and their rates
+        ``nx / 2`` later; ``target_m``/``start_m`` are its x, ``target_y_m``/``start_y_m`` its y,
+        ``target_attitude_rad`` its angle. Then ``final_error_m`` is the planar distance, the
+        settling band is ``tolerance_m`` and ``tolerance_deg`` together, and ``target_reached``
+        also needs the body at rest (``rest_speed_mps``, ``rest_rate_deg_s``) at the end.
+    target_y_m, start_y_m, target_attitude_rad : float
+        Planar target and start (m, m, rad).
+    tolerance_m, tolerance_deg, rest_speed_mps, rest_rate_deg_s : float
+        Planar settling band (m, deg) and at-rest limits (m/s, deg/s).
+    thrusters : sequence of int, optional
+        Inputs that are thrusters (impulse, firings, on-time); None: every input.
+    separations : sequence of (ix_a, iy_a, ix_b, iy_b), default ()
+        State index quadruples of two points whose distance gives ``min_separation_m``.
 
     Examples
     --------
@@ -70,6 +85,16 @@ class Objective:
     velocity_index: int | None = None
     opposing: Sequence = ((0, 1),)
     on_threshold_N: float = 1e-9
+    planar: bool = False
+    target_y_m: float = 0.0
+    start_y_m: float = 0.0
+    target_attitude_rad: float = 0.0
+    tolerance_m: float = 0.1
+    tolerance_deg: float = 1.0
+    rest_speed_mps: float = 0.01
+    rest_rate_deg_s: float = 0.1
+    thrusters: Sequence | None = None
+    separations: Sequence = ()
 
     def __post_init__(self):
         if isinstance(self.passive_index, bool) or not isinstance(self.passive_index, (int, np.integer)) \
@@ -92,6 +117,18 @@ class Objective:
             gaps.append((int(g[0]), int(g[1]), nominal))
         object.__setattr__(self, "gaps", tuple(gaps))
         object.__setattr__(self, "opposing", tuple(tuple(int(i) for i in pr) for pr in (self.opposing or ())))
+        for name in ("target_y_m", "start_y_m", "target_attitude_rad"):
+            if not math.isfinite(float(getattr(self, name))):
+                raise ValueError(f"{name}: expected a finite number, got {getattr(self, name)!r}")
+        for name in ("tolerance_m", "tolerance_deg", "rest_speed_mps", "rest_rate_deg_s"):
+            if not float(getattr(self, name)) > 0.0:
+                raise ValueError(f"{name}: expected a value > 0, got {getattr(self, name)!r}")
+        if self.thrusters is not None:
+            object.__setattr__(self, "thrusters", tuple(int(i) for i in self.thrusters))
+        seps = tuple(tuple(int(i) for i in q) for q in (self.separations or ()))
+        if any(len(q) != 4 for q in seps):
+            raise ValueError(f"separations: expected (ix_a, iy_a, ix_b, iy_b) entries, got {self.separations!r}")
+        object.__setattr__(self, "separations", seps)
 
 
 def objective_for(result) -> Objective:
@@ -152,7 +189,13 @@ class Metrics(Mapping):
     opposing pair on); ``propellant_kg`` (``impulse_Ns / (Isp g0)``, with ``meta["isp_s"]``);
     ``max_gap_error_m`` (``max |x[i] - x[j] - nominal|``); ``max_residual``, ``final_residual``,
     ``median_residual`` (of ``||F||``); ``update_time_median_s``, ``update_time_max_s``;
-    ``iterations_mean`` (GMRES).
+    ``iterations_mean`` (GMRES). Planar models add (see :class:`Objective`)
+    ``final_attitude_error_deg``, ``final_rate_deg_s``, ``impulse_per_thruster_Ns``,
+    ``min_separation_m`` (closest approach of the watched point pairs), and, from
+    ``result.meta`` (evaluated by :meth:`spacempc.factories.Built.simulate` on the OCP):
+    ``max_constraint_violation`` (largest value of a general inequality ``g > 0`` over the run,
+    0 when never violated; any OCP with inequalities), ``max_joint_torque_Nm``,
+    ``max_grasp_force_N`` and ``max_grasp_torque_Nm`` (the grasp springs' and dampers' load).
     """
 
     n_samples: int | None = _m("samples", rank=21, show=(_C,))
@@ -181,6 +224,17 @@ class Metrics(Mapping):
     update_time_median_s: float | None = _m("median update time", "s", rank=15, show=(_S,))
     update_time_max_s: float | None = _m("max update time", "s", rank=16)
     iterations_mean: float | None = _m("mean GMRES iterations", rank=17)
+    # planar models (issue 12): left out of metrics.json for the 1-D ones
+    final_attitude_error_deg: float | None = _m("final attitude error", "deg", rank=2, show=(_S, _C, _P, _T),
+                                                optional=True)
+    final_rate_deg_s: float | None = _m("final turn rate", "deg/s", rank=5, show=(_S,), optional=True)
+    impulse_per_thruster_Ns: list | None = _m("impulse per thruster", "N s", rank=25, optional=True)
+    min_separation_m: float | None = _m("min separation", "m", rank=6, show=(_S, _C, _P), optional=True)
+    max_constraint_violation: float | None = _m("max constraint violation", rank=6, show=(_S, _C),
+                                                optional=True)
+    max_joint_torque_Nm: float | None = _m("max joint torque", "N m", rank=26, show=(_S,), optional=True)
+    max_grasp_force_N: float | None = _m("max grasp force", "N", rank=26, show=(_S, _C), optional=True)
+    max_grasp_torque_Nm: float | None = _m("max grasp torque", "N m", rank=27, optional=True)
 
     # -- the mapping view -----------------------------------------------------------------------
     def _present(self) -> list[str]:
@@ -276,6 +330,36 @@ def _reached(m: dict, task: Objective) -> bool | None:
     return bool(m["completed"] and m["settling_time_s"] is not None)
 
 
+def _planar(m: dict, task: Objective, tt, xx, xf, nx: int) -> None:
+    """The position, attitude and rest metrics of a planar model (see :class:`Objective`)."""
+    i = task.passive_index
+    nq = nx // 2
+    tx, ty, ta = float(task.target_m or 0.0), float(task.target_y_m), float(task.target_attitude_rad)
+    err = np.hypot(xx[:, i] - tx, xx[:, i + 1] - ty)
+    att = np.degrees(np.abs(xx[:, i + 2] - ta))
+    inside = (err <= task.tolerance_m) & (att <= task.tolerance_deg)
+    m["final_error_m"] = float(np.hypot(xf[i] - tx, xf[i + 1] - ty))
+    m["final_attitude_error_deg"] = float(np.degrees(abs(xf[i + 2] - ta)))
+    if not (np.all(np.isfinite(err)) and np.all(np.isfinite(att))) or not inside[-1]:
+        m["settling_time_s"] = None
+    else:
+        outside = np.flatnonzero(~inside)
+        k = 0 if outside.size == 0 else int(outside[-1]) + 1
+        m["settling_time_s"] = float(tt[k] - tt[0])
+    move = np.array([tx - float(task.start_m), ty - float(task.start_y_m)])
+    norm = float(np.hypot(*move))
+    if norm > 0:
+        along = ((xx[:, i] - tx) * move[0] + (xx[:, i + 1] - ty) * move[1]) / norm
+        m["overshoot_m"] = max(0.0, float(np.nanmax(along))) if np.isfinite(along).any() else None
+    else:
+        m["overshoot_m"] = float(np.nanmax(err)) if np.isfinite(err).any() else None
+    m["final_speed_mps"] = float(np.hypot(xf[nq + i], xf[nq + i + 1]))
+    m["final_rate_deg_s"] = float(np.degrees(abs(xf[nq + i + 2])))
+    m["target_reached"] = bool(m["completed"] and m["settling_time_s"] is not None
+                               and m["final_speed_mps"] <= task.rest_speed_mps
+                               and m["final_rate_deg_s"] <= task.rest_rate_deg_s)
+
+
 def compute(result, task: Objective) -> Metrics:
     """The :class:`Metrics` of ``result`` for ``task``."""
     from spacempc.sim.result import to_jsonable
@@ -301,7 +385,9 @@ def compute(result, task: Objective) -> Metrics:
     xf = result.x_final if result.x_final is not None else (result.x[-1] if n else None)
 
     # position metrics
-    if task.target_m is not None and xf is not None and tt.size:
+    if task.planar and xf is not None and tt.size:
+        _planar(m, task, tt, xx, xf, nx)
+    elif task.target_m is not None and xf is not None and tt.size:
         target, start = float(task.target_m), float(task.start_m)
         pos = xx[:, pi]
         m["final_error_m"] = abs(float(xf[pi]) - target)
@@ -319,16 +405,20 @@ def compute(result, task: Objective) -> Metrics:
         m["overshoot_m"] = max(0.0, float(np.nanmax(excess))) if np.isfinite(excess).any() else None
     else:
         m["final_error_m"] = m["settling_time_s"] = m["overshoot_m"] = None
-    m["final_speed_mps"] = abs(float(xf[vi])) if (vi is not None and xf is not None) else None
-    m["target_reached"] = _reached(m, task)
+    if not task.planar:
+        m["final_speed_mps"] = abs(float(xf[vi])) if (vi is not None and xf is not None) else None
+        m["target_reached"] = _reached(m, task)
 
     # actuator metrics from the fine profile
     h = result.dt / result.substeps
-    prof = result.u_profile
+    thr = list(range(nu)) if task.thrusters is None else [i for i in task.thrusters if 0 <= i < nu]
+    prof = result.u_profile[:, thr]
     on = np.abs(prof) > task.on_threshold_N
     m["impulse_Ns"] = float(np.sum(np.abs(prof)) * h)
+    if task.planar:
+        m["impulse_per_thruster_Ns"] = [float(v) for v in np.sum(np.abs(prof), axis=0) * h]
     firings, on_time, pulses = [], [], []
-    for i in range(nu):
+    for i in range(len(thr)):
         starts, stops = _runs(on[:, i])
         firings.append(int(starts.size))
         on_time.append(float(on[:, i].sum() * h))
@@ -338,8 +428,14 @@ def compute(result, task: Objective) -> Metrics:
     m["firings_per_thruster"] = firings
     m["on_time_s"] = on_time
     m["shortest_pulse_s"] = float(min(pulses)) if pulses else None
-    pairs = [(a, b) for a, b in task.opposing if 0 <= a < nu and 0 <= b < nu and a != b]
+    pairs = [(a, b) for a, b in task.opposing if 0 <= a < len(thr) and 0 <= b < len(thr) and a != b]
     m["time_both_on_s"] = float(sum(np.sum(on[:, a] & on[:, b]) for a, b in pairs) * h) if pairs else None
+    if task.separations and tt.size:
+        d = [np.hypot(xx[:, a] - xx[:, c], xx[:, b] - xx[:, e]) for a, b, c, e in task.separations]
+        m["min_separation_m"] = _nan_stat(np.min, np.concatenate(d))
+    for key in ("max_constraint_violation", "max_joint_torque_Nm", "max_grasp_force_N", "max_grasp_torque_Nm"):
+        if result.meta.get(key) is not None:
+            m[key] = float(result.meta[key])
     isp = result.meta.get("isp_s")
     if isp is not None and np.isfinite(float(isp)) and float(isp) > 0:
         from spacempc.sim.actuators import propellant_kg
@@ -384,6 +480,9 @@ class Accumulator:
     def __init__(self, task: Objective, nx: int, nu: int, substeps: int, dt: float, t0: float):
         if task.passive_index >= nx:
             raise ValueError(f"passive_index: expected a state index < {nx}, got {task.passive_index}")
+        if task.planar:
+            raise ValueError("task: a planar objective's metrics need every sample; record every "
+                             "sample (simulation.record_every = 1)")
         self.task, self.nx, self.nu, self.substeps, self.dt, self.t0 = task, nx, nu, substeps, dt, t0
         self.vi = task.velocity_index if task.velocity_index is not None else (
             task.passive_index + 1 if task.passive_index + 1 < nx else None)
