@@ -153,12 +153,15 @@ def _warn_if_not_clean(name: str, metrics: dict, out=None) -> None:
 def _configure_run(p):
     _add_scenario(p)
     _add_out(p, "trajectory.csv, metrics.json, scenario.toml and figures")
+    p.add_argument("--animate", action="store_true",
+                   help="also write animation.gif (planar scenarios: the bodies moving)")
 
 
 @command("run", "run one closed loop and write its trajectory, metrics, scenario and figures",
          _configure_run)
 def _cmd_run(args) -> int:
-    metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures)
+    metrics = sc.run_to_dir(args.scenario, args.out, args.overrides, figures=args.figures,
+                            animate=args.animate)
     _print_metrics(str(args.scenario), metrics)
     _verdict(str(args.scenario), metrics)
     _warn_if_not_clean(str(args.scenario), metrics)
@@ -169,12 +172,19 @@ def _cmd_run(args) -> int:
 def _configure_reproduce(p):
     _add_set(p)
     _add_out(p, "DIR/direct/, DIR/cooperative/ and DIR/summary.json")
+    p.add_argument("--all", dest="all", action="store_true",
+                   help="also the planar scenarios (planar_direct, planar_cooperative, "
+                        "planar_cooperative_free), each with animation.gif")
 
 
-@command("reproduce", "run both paper scenarios (Figs. 3-6 and 7-10) into DIR/<scenario>/",
-         _configure_reproduce)
+@command("reproduce", "run both paper scenarios (Figs. 3-6 and 7-10) into DIR/<scenario>/; "
+                      "--all adds the planar ones", _configure_reproduce)
 def _cmd_reproduce(args) -> int:
-    summary = sc.reproduce(args.out, args.overrides, figures=args.figures)
+    from spacempc.runs import ALL_SCENARIOS, PAPER_SCENARIOS
+
+    names = ALL_SCENARIOS if args.all else PAPER_SCENARIOS
+    summary = sc.reproduce(args.out, args.overrides, figures=args.figures, scenarios=names,
+                           animate=args.all)
     for name, metrics in summary.items():
         _print_metrics(name, metrics)
         _verdict(name, metrics)
@@ -232,10 +242,10 @@ def _cmd_list(args) -> int:
     print("scenarios:")
     for name in sc.list_builtin():
         s = sc.load(name)
-        print(f"  {name:<14} {s.scenario.description}")
+        print(f"  {name:<24} {s.scenario.description}")
     print("models:")
     for spec in sc.MODEL_KINDS.values():
-        print(f"  {spec.name:<14} {spec.description} (nx={spec.nx}, nu={spec.nu})")
+        print(f"  {spec.name:<24} {spec.description} (nx={spec.nx}, nu={spec.nu})")
     return EXIT_OK
 
 

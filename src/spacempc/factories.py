@@ -161,6 +161,8 @@ def check_memory(scenario: Scenario, substeps: int = 1) -> int:
 def _needs_own_plant_model(s: Scenario) -> bool:
     """The controller's OCP differs from the plant's (a remedy term or the signed input)."""
     c = s.cost
+    if s.spec.planar:  # the cost terms never change a planar model's inputs or dynamics: one OCP
+        return False
     return bool(c.input_mode == "signed" or c.w_opposing or c.w_fuel or c.v_cruise_m_per_s or c.huber_m)
 
 

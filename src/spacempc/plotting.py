@@ -181,12 +181,26 @@ def plot_residual(result) -> Figure:
     return fig
 
 
+def _planar(name: str):
+    """A maker of :mod:`spacempc.plotting_planar` (imported when first drawn)."""
+    def make(result):
+        from spacempc import plotting_planar as pp
+
+        return {"planar_path": pp.plot_path, "planar_angles": pp.plot_angles,
+                "planar_firings": pp.plot_firings, "planar_commands": pp.plot_commands}[name](result)
+
+    make.__name__ = f"plot_{name}"
+    return make
+
+
 _MAKERS = {
     "positions": plot_positions,
     "velocities": plot_velocities,
     "u_mpc": plot_u_mpc,
     "actuator": plot_actuator,
     "residual": plot_residual,
+    # the planar multibody scenarios (issue 12)
+    **{n: _planar(n) for n in ("planar_path", "planar_angles", "planar_firings", "planar_commands")},
 }
 
 
@@ -194,7 +208,7 @@ def _which(which) -> list[str]:
     names = list(FIGURES) if which is None else [which] if isinstance(which, str) else list(which)
     bad = [w for w in names if w not in _MAKERS]
     if bad:
-        raise ValueError(f"which: expected names from {list(FIGURES)}, got {bad}")
+        raise ValueError(f"which: expected names from {list(_MAKERS)}, got {bad}")
     return names
 
 
