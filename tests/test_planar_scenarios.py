@@ -1,0 +1,248 @@
+"""The planar cooperative-manipulation scenarios (issue 12): specs, scenarios, actuator, metrics,
+figures, animation, outputs; the closed loops that compile kernels are marked slow (the 13-DOF
+system) or kept short (the 3-DOF stack)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from spacempc import config, factories
+from spacempc.models import SPECS
+from spacempc.models.planar import outlines, thruster_layout
+from spacempc.sim.actuators import Ideal, Mixed, OnOffDeadband
+from spacempc.sim.metrics import Objective
+from spacempc.sim.result import Result
+
+PLANAR = ("planar_direct", "planar_cooperative", "planar_cooperative_free")
+
+
+# ------------------------------------------------------------------------------------------------
+# scenarios and specs (no kernels)
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", PLANAR)
+def test_scenarios_load_and_are_listed(name):
+    s = config.load(name)
+    assert s.spec.planar and s.name == name
+    assert name in config.list_builtin()
+    # every [model] key carries a unit in its declaration
+    for k in type(s.model).keys():
+        if k.name not in ("kind", "passive_index"):
+            assert k.unit, k.name
+    # target: 25 m in x, 5 m in y, 90 deg turn of the passive body
+    assert s.task.x_target[:3] == pytest.approx((25.0, 5.0, math.pi / 2))
+    assert s.task.x0[:3] == pytest.approx((0.0, 0.0, 0.0))
+    assert s.task.tolerance_m == 0.1 and s.task.tolerance_deg == 1.0
+
+
+def test_orbit_differs_only_in_n():
+    a, b = config.load("planar_cooperative").to_dict(), config.load("planar_cooperative_free").to_dict()
+    assert a["model"]["mean_motion_rad_s"] == pytest.approx(1.13e-3)
+    assert b["model"]["mean_motion_rad_s"] == 0.0
+    a["model"].pop("mean_motion_rad_s"), b["model"].pop("mean_motion_rad_s")
+    a.pop("scenario"), b.pop("scenario")
+    assert a == b
+
+
+def test_planar_refuses_decimation_and_1d_remedies():
+    with pytest.raises(config.ScenarioError, match="record_every"):
+        config.load("planar_direct", ["simulation.record_every=10"])
+    s = config.load("planar_direct", ["cost.w_opposing=1.0"])
+    with pytest.raises(config.ScenarioError, match="w_opposing"):
+        factories.build_ocp(s)
+    # the planar tolerances are not keys of the 1-D models
+    with pytest.raises(config.ScenarioError, match="tolerance_m"):
+        config.load("direct", ["task.tolerance_m=0.2"])
+
+
+def test_thruster_layout_gives_pure_forces_and_couples():
+    """Non-negative thrust combinations of the 8 thrusters make +-x, +-y and +-z-torque alone."""
+    bx = 1.5
+    cols = []
+    for side, centre in ((-1, -bx), (1, bx)):
+        for (px, py), d in thruster_layout(side):
+            fx, fy = math.cos(d), math.sin(d)
+            cols.append((fx, fy, (px + centre) * fy - py * fx))
+    A = np.array(cols).T  # 3 x 8 wrench per unit thrust
+    from scipy.optimize import nnls
+
+    for w in np.vstack([np.eye(3), -np.eye(3)]):
+        sol, res = nnls(A, w)
+        assert res < 1e-9, w
+
+
+def test_mixed_actuator_modulates_only_the_thrusters():
+    act = Mixed(OnOffDeadband(u_max=50.0, deadband=5.0, directions=(1, 1)), [0, 1], 4,
+                lower=[0, 0, -20, -5], upper=[50, 50, 20, 5])
+    out = act.apply(0.0, [6.0, 4.0, -30.0, 2.0], 0.01)
+    assert out.tolist() == [[50.0, 0.0, -20.0, 2.0]]
+    with pytest.raises(ValueError, match="modulated"):
+        Mixed(OnOffDeadband(directions=(1,)), [5], 4)
+    with pytest.raises(TypeError, match="modulator"):
+        Mixed("onoff", [0], 2)
+
+
+def test_build_actuator_for_planar():
+    s = config.load("planar_cooperative")
+    act = factories.build_actuator(s)
+    assert isinstance(act, Mixed) and act.modulated.tolist() == list(range(8))
+    assert isinstance(factories.build_actuator(s.with_overrides(["actuator.kind=ideal"])), Ideal)
+    assert isinstance(factories.build_actuator(config.load("planar_direct")), OnOffDeadband)
+
+
+# ------------------------------------------------------------------------------------------------
+# metrics on a hand-made planar trajectory
+# ------------------------------------------------------------------------------------------------
+def _planar_result(final=(25.05, 5.0, math.pi / 2 + math.radians(0.5)), rate=0.0):
+    n = 5
+    x = np.zeros((n, 6))
+    x[:, 0] = [0.0, 10.0, 24.0, 25.2, 25.05]
+    x[:, 1] = [0.0, 2.0, 4.9, 5.0, 5.0]
+    x[:, 2] = [0.0, 1.0, 1.5, math.pi / 2, math.pi / 2]
+    prof = np.zeros((n, 3))
+    prof[:, 0] = [50, 50, 0, 0, 50]   # a thruster: 2 firings
+    prof[:, 1] = [0, 0, 50, 0, 0]      # a thruster: 1 firing
+    prof[:, 2] = [-3, 3, -3, 3, -3]    # a torque: never counted as impulse or firing
+    xf = np.array([*final, 0.0, 0.0, rate])
+    return Result(t=np.arange(n), x=x, u_mpc=prof, u=prof, u_profile=prof, residual=np.zeros(n),
+                  iterations=np.full(n, 5), update_time_s=np.full(n, 1e-4),
+                  state_names=list(SPECS["planar_direct"].state_names)[:6], input_names=["thr1_1", "thr1_2", "tau_joint1"],
+                  state_units=["m", "m", "rad", "m/s", "m/s", "rad/s"], input_units=["N", "N", "N*m"],
+                  dt=1.0, x_final=xf, meta={"max_constraint_violation": 0.25, "max_grasp_force_N": 12.0})
+
+
+def _objective(**kw):
+    return Objective(passive_index=0, target_m=25.0, start_m=0.0, planar=True, target_y_m=5.0,
+                     target_attitude_rad=math.pi / 2, thrusters=(0, 1), separations=((0, 1, 3, 4),),
+                     opposing=(), **kw)
+
+
+def test_planar_metrics_known_answers():
+    m = _planar_result().metrics(_objective())
+    assert m["final_error_m"] == pytest.approx(0.05)
+    assert m["final_attitude_error_deg"] == pytest.approx(0.5)
+    # inside 0.1 m and 1 deg from sample 4 (t = 4 s) on (sample 3 is 0.2 m off)
+    assert m["settling_time_s"] == pytest.approx(4.0)
+    assert m["target_reached"] is True
+    assert m["impulse_Ns"] == pytest.approx(4 * 50.0)  # the torque column is left out
+    assert m["impulse_per_thruster_Ns"] == pytest.approx([150.0, 50.0])
+    assert m["firings_per_thruster"] == [2, 1] and m["firings"] == 3
+    # overshoot along the move direction (25, 5)/|.|: sample 3 is 0.2 m past in x
+    assert m["overshoot_m"] == pytest.approx(0.2 * 25 / math.hypot(25, 5))
+    # the distance between (x, y) and (vx, vy) columns (zero velocities): the body's distance to 0
+    assert m["min_separation_m"] == pytest.approx(0.0)
+    assert m["max_constraint_violation"] == 0.25 and m["max_grasp_force_N"] == 12.0
+    assert "max_gap_error_m" not in m
+
+
+def test_planar_metrics_not_at_rest_or_outside():
+    assert _planar_result(rate=math.radians(0.5)).metrics(_objective())["target_reached"] is False
+    m = _planar_result(final=(25.0, 5.0, math.pi / 2 + math.radians(2.0))).metrics(_objective())
+    assert m["settling_time_s"] is None and m["target_reached"] is False
+
+
+def test_one_d_metrics_keys_unchanged():
+    """The 1-D models' metrics.json keys: none of the planar ones."""
+    from spacempc.sim.metrics import names
+
+    r = _planar_result()
+    m = r.metrics(Objective(passive_index=0, target_m=25.0))
+    planar_only = {"final_attitude_error_deg", "final_rate_deg_s", "impulse_per_thruster_Ns",
+                   "min_separation_m", "max_joint_torque_Nm", "max_grasp_torque_Nm"}
+    assert not planar_only & set(m)
+    assert set(names()) >= planar_only
+
+
+# ------------------------------------------------------------------------------------------------
+# kinematics of the figures against the multibody model (symbolic, no kernels)
+# ------------------------------------------------------------------------------------------------
+def test_direct_outlines_match_the_multibody_model():
+    from spacempc.models.planar import direct_system
+
+    m = direct_system().build()
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(4, 6))
+    shapes = outlines("planar_direct", x, {})
+    f = m.numeric(m.position("s2", (0.5, 0.5)))  # servicer 2's outer corner
+    for k in range(4):
+        X, Y = np.asarray(f(x[k], m.ocp.param_defaults), dtype=float).ravel()
+        assert np.min(np.hypot(shapes["s2"][k, :, 0] - X, shapes["s2"][k, :, 1] - Y)) < 1e-12
+
+
+def test_figures_and_animation_from_a_saved_planar_result(tmp_path):
+    from spacempc import plotting, plotting_planar
+
+    r = _planar_result()
+    r.meta.update({"model": "planar_direct", "scenario": "planar_direct", "x_target": [25, 5, math.pi / 2, 0, 0, 0],
+                   "model_values": {"body_size_m": [2.0, 2.0], "servicer_size_m": [1.0, 1.0]}})
+    r.state_names = list(SPECS["planar_direct"].state_names)
+    r.input_names = ["thr1_1", "thr1_2", "tau_joint1"]
+    figs = plotting.make_figures(r, which=["planar_path", "planar_angles", "planar_firings", "planar_commands"])
+    assert set(figs) == {"planar_path", "planar_angles", "planar_firings", "planar_commands"}
+    gif = plotting_planar.animate(r, tmp_path / "a.gif", fps=2, speedup=2.0)
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.n_frames >= 3
+    with pytest.raises(ValueError, match="planar"):
+        plotting_planar.plot_path(Result(t=[0.0], x=[[0.0, 0.0]], u_mpc=[[0.0]], u=[[0.0]], u_profile=[[0.0]],
+                                         residual=[0.0], iterations=[1], update_time_s=[0.0],
+                                         state_names=None, input_names=None, state_units=None,
+                                         input_units=None, dt=1.0, meta={"model": "rigid"}))
+
+
+# ------------------------------------------------------------------------------------------------
+# closed loops (kernels)
+# ------------------------------------------------------------------------------------------------
+def test_planar_direct_short_run_outputs(tmp_path):
+    """A 3 s ON-OFF run of planar_direct through run_to_dir: CSV columns, metrics keys, figures,
+    animation."""
+    from spacempc.runs import run_to_dir
+
+    out = tmp_path / "pd"
+    m = run_to_dir("planar_direct", out, ["simulation.duration_s=3.0"], animate=True)
+    import pandas as pd
+
+    df = pd.read_csv(out / "trajectory.csv")
+    cols = list(df.columns)
+    assert cols[:4] == ["t", "body_x_m", "body_y_m", "body_theta_rad"]
+    assert "thr1_1" in cols and "thr2_4" in cols and "thr1_1_mpc" in cols
+    assert {"residual", "update_time_s", "status"} <= set(cols)
+    data = json.loads((out / "metrics.json").read_text())
+    for key in ("final_error_m", "settling_time_s", "impulse_Ns", "firings", "clean",
+                "update_time_median_s", "final_attitude_error_deg", "impulse_per_thruster_Ns",
+                "propellant_kg", "firings_per_thruster"):
+        assert key in data, key
+    assert len(data["impulse_per_thruster_Ns"]) == 8
+    assert data["impulse_Ns"] == pytest.approx(sum(data["impulse_per_thruster_Ns"]))
+    assert m["completed"]
+    for f in ("planar_path.png", "planar_angles.png", "planar_firings.png", "planar_commands.png",
+              "residual.png", "animation.gif"):
+        assert (out / f).is_file(), f
+    # the body moved towards the target, +x and +y, and turned positively
+    assert df["body_x_m"].iloc[-1] > 0 and df["body_y_m"].iloc[-1] > 0 and df["body_theta_rad"].iloc[-1] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("actuator", ["ideal", "onoff"])
+def test_planar_direct_reaches_the_target(actuator):
+    s = config.load("planar_direct", [f"actuator.kind={actuator}"])
+    b = factories.build(s)
+    m = b.simulate().metrics(b.task)
+    assert m["clean"], dict(m)
+    assert m["target_reached"], dict(m)
+    assert m["final_error_m"] <= 0.1 and m["final_attitude_error_deg"] <= 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["planar_cooperative", "planar_cooperative_free"])
+@pytest.mark.parametrize("actuator", ["ideal", "onoff"])
+def test_planar_cooperative_reaches_the_target(name, actuator):
+    s = config.load(name, [f"actuator.kind={actuator}"])
+    b = factories.build(s)
+    m = b.simulate().metrics(b.task)
+    assert m["clean"], dict(m)
+    assert m["target_reached"], dict(m)
+    assert m["max_constraint_violation"] <= 1e-2
+    assert m["min_separation_m"] >= s.model.keepout_m - 0.05
