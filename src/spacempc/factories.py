@@ -283,7 +283,9 @@ def build_faults(scenario: Scenario) -> list:
         out.append(fl.MeasurementNoise(f.noise_std, seed=f.noise_seed))
     scale: dict[str, float] = {}
     for key, names in scenario.spec.fault_params.items():  # the model's parameters per scale key
-        scale.update({n: v for n, v in zip(names, getattr(f, key) or ()) if v != 1.0})
+        for n, v in zip(names, getattr(f, key) or ()):
+            if v != 1.0:
+                scale.update({m: v for m in ((n,) if isinstance(n, str) else n)})
     if scale:
         out.append(fl.ParameterMismatch(scale=scale))
     return out

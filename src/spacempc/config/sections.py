@@ -180,6 +180,8 @@ class FaultsSection(Section):
     thrust_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nu",
                                          doc="plant thrust / commanded thrust per thruster (0.9 = 10 % weak)")
     mass_scale: PosVec | None = key(None, unit="-", fill=1.0, length="nbodies", doc="plant masses / model masses per body")
+    inertia_scale: PosVec | None = key(None, unit="-", fill=1.0, length="nbodies", models=True,
+                                       doc="plant inertias / model inertias per body (planar models)")
     stiffness_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nlinks", models=True,
                                             doc="plant / model link stiffness")
     damping_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nlinks", models=True,
@@ -199,6 +201,7 @@ class FaultsSection(Section):
             return v is None or all(e == 1.0 for e in v)
 
         return (self.stuck != "none" or not ones(self.thrust_scale) or not ones(self.mass_scale)
+                or not ones(self.inertia_scale)
                 or not ones(self.stiffness_scale) or not ones(self.damping_scale)
                 or any(e != 0.0 for e in (self.noise_std or ())) or self.measurement_delay_samples > 0
                 or self.actuation_delay_samples > 0)

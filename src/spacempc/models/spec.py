@@ -85,7 +85,8 @@ class ModelSpec:
         Builder keyword -> dotted key in a shared section (``{"gap_m": "task.gap_m"}``); those
         keys only exist for this model.
     fault_params : mapping of str to tuple of str
-        ``[faults]`` scale key -> OCP parameter names it scales, one per element.
+        ``[faults]`` scale key -> OCP parameter names it scales, one per element (an element may
+        be a tuple of names, all scaled by it, e.g. a grasp's three stiffnesses).
     figures : tuple of str
         The figures of :mod:`spacempc.plotting` it wants.
     planar : bool
@@ -136,7 +137,8 @@ class ModelSpec:
             raise ValueError(f"ModelSpec {self.name!r}: tracked_body: expected 0..{len(self.body_names) - 1}")
         if any(not (0 <= i < n and 0 <= j < n) for i, j in self.gap_pairs):
             raise ValueError(f"ModelSpec {self.name!r}: gap_pairs: expected state indices < {n}")
-        sizes = {"mass_scale": len(self.body_names), "stiffness_scale": self.n_links,
+        sizes = {"mass_scale": len(self.body_names), "inertia_scale": len(self.body_names),
+                 "stiffness_scale": self.n_links,
                  "damping_scale": self.n_links}
         for key, names in self.fault_params.items():
             if key in sizes and len(names) != sizes[key]:

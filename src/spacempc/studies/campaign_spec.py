@@ -117,6 +117,10 @@ class Criteria:
         ``final_speed_mps <= this`` (m/s).
     max_gap_error_m_max : float, optional
         ``max_gap_error_m <= this`` (m), for models with gaps.
+    final_attitude_error_deg_max : float, optional
+        ``final_attitude_error_deg <= this`` (deg), planar models.
+    max_constraint_violation_max : float, optional
+        ``max_constraint_violation <= this`` (the inequalities' units), models with inequalities.
     require_completed : bool, default True
         The closed loop ran to the end.
     require_clean : bool, default False
@@ -127,6 +131,8 @@ class Criteria:
     settling_time_s_max: float | None = None
     final_speed_mps_max: float | None = None
     max_gap_error_m_max: float | None = None
+    final_attitude_error_deg_max: float | None = None
+    max_constraint_violation_max: float | None = None
     require_completed: bool = True
     require_clean: bool = False
 
