@@ -195,9 +195,10 @@ def test_figures_and_animation_from_a_saved_planar_result(tmp_path):
 # ------------------------------------------------------------------------------------------------
 # closed loops (kernels)
 # ------------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_planar_direct_short_run_outputs(tmp_path):
     """A 3 s ON-OFF run of planar_direct through run_to_dir: CSV columns, metrics keys, figures,
-    animation."""
+    animation (slow: compiles the planar_direct kernels, minutes on 2 cores)."""
     from spacempc.runs import run_to_dir
 
     out = tmp_path / "pd"
