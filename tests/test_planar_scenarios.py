@@ -247,3 +247,22 @@ def test_planar_cooperative_reaches_the_target(name, actuator):
     assert m["target_reached"], dict(m)
     assert m["max_constraint_violation"] <= 1e-2
     assert m["min_separation_m"] >= s.model.keepout_m - 0.05
+
+
+def test_cli_animate_refuses_a_1d_scenario_before_running(tmp_path, capsys):
+    from spacempc.cli import main
+
+    assert main(["run", "direct", "--out", str(tmp_path / "o"), "--animate"]) == 2
+    err = capsys.readouterr().err
+    assert "animate" in err and "planar" in err and not (tmp_path / "o").exists()
+
+
+def test_reproduce_all_names_the_planar_scenarios():
+    from spacempc.cli import build_parser
+    from spacempc.runs import ALL_SCENARIOS, PAPER_SCENARIOS
+
+    assert PAPER_SCENARIOS == ("direct", "cooperative")
+    assert set(ALL_SCENARIOS) == set(PAPER_SCENARIOS) | set(PLANAR)
+    args = build_parser().parse_args(["reproduce", "--all", "--out", "x"])
+    assert args.all is True
+    assert build_parser().parse_args(["reproduce", "--out", "x"]).all is False

@@ -74,8 +74,10 @@ def run_to_dir(scenario: Scenario | str | os.PathLike, out_dir: str | os.PathLik
     :func:`save_run`; ``animate``: also ``animation.gif``, planar models). Returns the metrics."""
     s = _as_scenario(scenario, overrides)
     if animate and not s.spec.planar:
-        raise ValueError(f"--animate: only the planar models have an animation, not model.kind = "
-                         f"{s.model.kind!r}")
+        from spacempc.config.errors import ScenarioError
+
+        raise ScenarioError(f"--animate: only the planar models have an animation, got model.kind = "
+                            f"{s.model.kind!r}", key="model.kind", source=s.source)
     check_output_dir(out_dir)  # fail before minutes of simulation
     check_memory(s)  # and before compiling: a run that cannot fit is refused in one line
     built = build(s)
