@@ -266,3 +266,25 @@ def test_reproduce_all_names_the_planar_scenarios():
     args = build_parser().parse_args(["reproduce", "--all", "--out", "x"])
     assert args.all is True
     assert build_parser().parse_args(["reproduce", "--out", "x"]).all is False
+
+
+def test_campaign_spec_for_planar_cooperative_validates():
+    from spacempc.studies.campaign_spec import load_spec
+
+    spec = load_spec("planar_cooperative")
+    keys = {d.key for d in spec.dispersions}
+    assert {"faults.mass_scale", "faults.inertia_scale", "faults.stiffness_scale",
+            "faults.thrust_scale"} <= keys
+    assert spec.criteria.final_attitude_error_deg_max == 1.0
+    ok, why = spec.criteria.check({"status": "done", "completed": True, "clean": True,
+                                   "final_error_m": 0.05, "final_attitude_error_deg": 2.0,
+                                   "final_speed_mps": 0.0, "max_constraint_violation": 0.0})
+    assert not ok and any("final_attitude_error_deg" in w for w in why)
+
+
+def test_grouped_fault_parameters_scale_every_member():
+    s = config.load("planar_cooperative", ["faults.stiffness_scale=[0.5, 1.0]",
+                                           "faults.inertia_scale=[1.0, 1.1, 1.0]"])
+    (mismatch,) = factories.build_faults(s)
+    assert mismatch.scale == {"grasp1_kx": 0.5, "grasp1_ky": 0.5, "grasp1_kth": 0.5,
+                              "s1_I": 1.1, "s1_l1_I": 1.1, "s1_l2_I": 1.1}
