@@ -180,9 +180,10 @@ def plot_commands(result) -> Figure:
     return fig
 
 
-def animate(result, path, *, fps: int = 10, speedup: float = 5.0, dpi: int = 80) -> Path:
-    """Write a GIF of the bodies moving (``speedup`` x real time at ``fps`` frames per second),
-    with the path so far and the active thrusters marked; returns the path.
+def animate(result, path, *, fps: int = 10, speedup: float | None = None, dpi: int = 80) -> Path:
+    """Write a GIF of the bodies moving (``speedup`` x real time at ``fps`` frames per second;
+    default: at least 5 x, and a GIF of at most about 15 s), with the path so far; returns the
+    path.
 
     Raises
     ------
@@ -191,9 +192,11 @@ def animate(result, path, *, fps: int = 10, speedup: float = 5.0, dpi: int = 80)
     """
     from matplotlib.animation import PillowWriter
 
+    tt, xx = result.x_with_final()
+    if speedup is None:
+        speedup = max(5.0, float(tt[-1] - tt[0]) / 15.0) if tt.size else 5.0
     if not (int(fps) > 0 and float(speedup) > 0):
         raise ValueError(f"fps, speedup: expected values > 0, got {fps!r}, {speedup!r}")
-    tt, xx = result.x_with_final()
     shapes = _outlines(result, xx)
     step = max(1, int(round(float(speedup) / int(fps) / result.dt)))
     frames = list(range(0, tt.size, step))
