@@ -288,3 +288,12 @@ def test_grouped_fault_parameters_scale_every_member():
     (mismatch,) = factories.build_faults(s)
     assert mismatch.scale == {"grasp1_kx": 0.5, "grasp1_ky": 0.5, "grasp1_kth": 0.5,
                               "s1_I": 1.1, "s1_l1_I": 1.1, "s1_l2_I": 1.1}
+
+
+def test_objective_from_a_planar_result_alone():
+    r = _planar_result()
+    r.meta.update({"model": "planar_direct", "x_target": [25.0, 5.0, math.pi / 2, 0.0, 0.0, 0.0]})
+    m = r.metrics()  # no task: the spec and meta imply the planar objective (default tolerances)
+    assert m["final_error_m"] == pytest.approx(0.05) and m["target_reached"] is True
+    # 3 inputs, not the spec's 8: which are thrusters is unknown, every column counts
+    assert m["impulse_per_thruster_Ns"] == pytest.approx([150.0, 50.0, 15.0])

@@ -148,6 +148,14 @@ def objective_for(result) -> Objective:
     if xt is not None and len(xt) == nx and xt[pi] is not None:
         target = float(xt[pi])
     x0 = result.x[0, pi] if len(result.t) else 0.0
+    if spec is not None and spec.nx == nx and spec.planar:
+        xt = xt if xt is not None and len(xt) == nx else [None] * nx
+        y0 = result.x[0, pi + 1] if len(result.t) else 0.0
+        return Objective(passive_index=pi, target_m=target, start_m=float(x0), planar=True,
+                         target_y_m=float(xt[pi + 1] or 0.0), start_y_m=float(y0),
+                         target_attitude_rad=float(xt[pi + 2] or 0.0),
+                         thrusters=spec.thruster_inputs if spec.nu == result.nu else None,
+                         separations=spec.separation_pairs, opposing=())
     nominal = float(result.meta.get("nominal_gap_m", Objective.nominal_gap_m))
     return Objective(passive_index=pi, target_m=target, start_m=float(x0), gaps=gaps,
                      nominal_gap_m=nominal)
