@@ -30,7 +30,15 @@ class TaskSection(Section):
     gap_m: float | None = key(None, unit="m", ge=0.0, models=True,
                               doc="desired gaps x1 - x3 and x3 - x5 in the w_gap cost term")
     settle_band: float = key(0.02, unit="-", gt=0.0, lt=1.0,
-                             doc="settling band of the metrics, fraction of the move")
+                             doc="settling band of the metrics, fraction of the move (1-D models)")
+    tolerance_m: float = key(0.1, unit="m", gt=0.0, models=True,
+                             doc="planar: settled when the passive body is this close to its target position")
+    tolerance_deg: float = key(1.0, unit="deg", gt=0.0, models=True,
+                               doc="planar: ... and its attitude this close to the target attitude")
+    rest_speed_m_per_s: float = key(0.01, unit="m/s", gt=0.0, models=True,
+                                    doc="planar: at rest at the end below this speed of the passive body")
+    rest_rate_deg_per_s: float = key(0.1, unit="deg/s", gt=0.0, models=True,
+                                     doc="planar: ... and below this turn rate")
 
 
 class CostSection(Section):
@@ -177,6 +185,8 @@ class FaultsSection(Section):
     thrust_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nu",
                                          doc="plant thrust / commanded thrust per thruster (0.9 = 10 % weak)")
     mass_scale: PosVec | None = key(None, unit="-", fill=1.0, length="nbodies", doc="plant masses / model masses per body")
+    inertia_scale: PosVec | None = key(None, unit="-", fill=1.0, length="nbodies", models=True,
+                                       doc="plant inertias / model inertias per body (planar models)")
     stiffness_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nlinks", models=True,
                                             doc="plant / model link stiffness")
     damping_scale: NonNegVec | None = key(None, unit="-", fill=1.0, length="nlinks", models=True,
@@ -196,6 +206,7 @@ class FaultsSection(Section):
             return v is None or all(e == 1.0 for e in v)
 
         return (self.stuck != "none" or not ones(self.thrust_scale) or not ones(self.mass_scale)
+                or not ones(self.inertia_scale)
                 or not ones(self.stiffness_scale) or not ones(self.damping_scale)
                 or any(e != 0.0 for e in (self.noise_std or ())) or self.measurement_delay_samples > 0
                 or self.actuation_delay_samples > 0)
