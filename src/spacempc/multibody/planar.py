@@ -659,4 +659,5 @@ class PlanarSystem:
         ocp.stage_cost = sum(ui**2 for ui in us) / 2  # a default: set your own (tracking_cost)
         ocp.validate()
         frames = {b.name: (origins[b.name], phis[b.name]) for b in self.bodies}
+        ocp.multibody = self  # the system it came from: what plant.kind = "mujoco" builds
         return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, frames)
