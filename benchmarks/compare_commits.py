@@ -7,7 +7,9 @@ public ``update(t, x)``. The table gives the median over rounds of the per-round
 the ratio this tree / base.
 
 Run: ``python benchmarks/compare_commits.py --base 9077367`` (about 3 minutes, more with
-compiling). Used for the cost of issue 8's changes (no ``reassoc`` fast-math, scaled FD steps).
+compiling). Used for the cost of issue 8's changes (no ``reassoc`` fast-math, scaled FD steps)
+and for issue 13's (``--base f21fe2a --N 50,100``; the last two columns are each variant's
+time over single/fd's on the same side, scenario and N).
 """
 
 from __future__ import annotations
@@ -31,11 +33,11 @@ import numpy as np
 import spacempc as smp
 from spacempc import scenario as sc
 names, variants, n = sys.argv[1].split(","), sys.argv[2].split(","), int(sys.argv[3])
+Ns = [int(v) for v in sys.argv[4].split(",")]
 out = {}
-for name in names:
-    for v in variants:
+for name, N, v in ((a, b, c) for a in names for b in Ns for c in variants):
         shoot, der = v.split("/")
-        s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal"])
+        s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}"])
         ocp = sc.build_ocp(s)
         ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
         plant = smp.RK4Plant(ocp)
@@ -49,14 +51,14 @@ for name in names:
             u = ctrl.update(t, x)
             ts[k] = time.perf_counter() - tic
             x = plant.step(t, x, u[None, :], dt)
-        out[f"{name} {v}"] = float(np.median(ts))
+        out[f"{name} N={N} {v}"] = float(np.median(ts))
 print(json.dumps(out))
 '''
 
 
-def _probe(src: Path, cache: Path, names, variants, n) -> dict:
+def _probe(src: Path, cache: Path, names, variants, n, Ns) -> dict:
     env = dict(os.environ, PYTHONPATH=str(src), SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
-    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(names), ",".join(variants), str(n)],
+    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(names), ",".join(variants), str(n), ",".join(map(str, Ns))],
                        env=env, capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -68,28 +70,38 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=2000, help="updates per probe (default 2000)")
     ap.add_argument("--scenarios", default="direct,cooperative")
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--N", default="50", help="horizon grid sizes, comma separated (default 50)")
+    ap.add_argument("--caches", help="folder for the two sides' kernel caches, kept between runs "
+                    "(default: a temporary one, so both sides compile first)")
     a = ap.parse_args(argv)
-    names, variants = a.scenarios.split(","), a.variants.split(",")
+    names, variants, Ns = a.scenarios.split(","), a.variants.split(","), [int(v) for v in a.N.split(",")]
     with tempfile.TemporaryDirectory(prefix="spacempc-cmp-") as tmp:
         tmp = Path(tmp)
+        caches = Path(a.caches) if a.caches else tmp
         base_tree = tmp / "base"
         subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(base_tree), a.base], check=True)
         try:
-            sides = {"base": (base_tree / "src", tmp / "cache-base"), "this": (ROOT / "src", tmp / "cache-this")}
+            sides = {"base": (base_tree / "src", caches / "cache-base"), "this": (ROOT / "src", caches / "cache-this")}
             for src, cache in sides.values():  # compile once, outside the timed rounds
-                _probe(src, cache, names, variants, 10)
+                _probe(src, cache, names, variants, 10, Ns[:1])
             runs = {k: [] for k in sides}
             for _ in range(a.rounds):
                 for k, (src, cache) in sides.items():
-                    runs[k].append(_probe(src, cache, names, variants, a.samples))
+                    runs[k].append(_probe(src, cache, names, variants, a.samples, Ns))
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], check=False)
-    print(f"| case (median update, µs) | base {a.base} | this tree | this / base |")
-    print("|---|---|---|---|")
+    load = os.getloadavg()
+    print(f"{a.rounds} interleaved rounds of {a.samples} closed-loop updates per case; load average "
+          f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min) at the end.\n")
+    med = {k: {case: float(np.median([r[case] for r in runs[k]])) * 1e6 for case in runs[k][0]} for k in runs}
+    print(f"| case (median update, µs) | base {a.base} | this tree | this / base | base / its single/fd | this / its single/fd |")
+    print("|---|---|---|---|---|---|")
     for case in runs["base"][0]:
-        b = float(np.median([r[case] for r in runs["base"]])) * 1e6
-        t = float(np.median([r[case] for r in runs["this"]])) * 1e6
-        print(f"| {case} | {b:.1f} | {t:.1f} | {t / b:.2f} |")
+        b, t = med["base"][case], med["this"][case]
+        ref = case.rsplit(" ", 1)[0] + " single/fd"
+        rb = f"{b / med['base'][ref]:.2f}" if ref in med["base"] else "—"
+        rt = f"{t / med['this'][ref]:.2f}" if ref in med["this"] else "—"
+        print(f"| {case} | {b:.1f} | {t:.1f} | {t / b:.2f} | {rb} | {rt} |")
     return 0
 
 
