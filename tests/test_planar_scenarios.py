@@ -297,3 +297,18 @@ def test_objective_from_a_planar_result_alone():
     assert m["final_error_m"] == pytest.approx(0.05) and m["target_reached"] is True
     # 3 inputs, not the spec's 8: which are thrusters is unknown, every column counts
     assert m["impulse_per_thruster_Ns"] == pytest.approx([150.0, 50.0, 15.0])
+
+
+@pytest.mark.parametrize("name", ["planar_direct", "planar_cooperative"])
+def test_ideal_actuators_of_planar_models_stay_in_their_physical_box(name):
+    """One-way thrusters never pull and motors never exceed their torque, even when an
+    unconverged C/GMRES solution (soft bounds through the dummy inputs) leaves the box."""
+    s = config.load(name, ["actuator.kind=ideal"])
+    act = factories.build_actuator(s)
+    lo, hi = np.asarray(s.bounds.u_min_N, float), np.asarray(s.bounds.u_max_N, float)
+    u = np.where(np.arange(lo.size) % 2 == 0, hi + 7.0, lo - 7.0)
+    out = act.apply(0.0, u, 0.01)
+    assert np.all(out >= lo - 1e-12) and np.all(out <= hi + 1e-12)
+    np.testing.assert_array_equal(out[0], np.clip(u, lo, hi))
+    # the 1-D models keep the paper's ideal actuator: u_mpc applied as it is
+    assert factories.build_actuator(config.load("direct", ["actuator.kind=ideal"])).apply(0.0, [60.0, -3.0], 0.01)[0, 0] == 60.0

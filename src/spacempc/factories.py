@@ -300,6 +300,8 @@ def build_actuator(scenario: Scenario):
     a = scenario.actuator
     spec = scenario.spec
     if a.kind == "ideal":
+        if spec.planar:  # one-way thrusters and bounded motors: never beyond their physical box
+            return actuators.Ideal(lower=scenario.bounds.u_min_N, upper=scenario.bounds.u_max_N)
         return actuators.Ideal()
     thr = spec.thruster_inputs
     if thr is not None and len(thr) < spec.nu:  # thrusters modulated, torques applied as commanded

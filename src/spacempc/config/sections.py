@@ -110,7 +110,7 @@ class ActuatorSection(Section):
     SECTION = "actuator"
     DOC = "what turns u_mpc into forces (SPEC 3)"
     kind: Literal["onoff", "ideal", "schmitt", "pwpf", "pwm"] = key(
-        "onoff", doc="onoff = ON-OFF thrusters with deadband (eq. 4-5), ideal = u_mpc applied, "
+        "onoff", doc="onoff = ON-OFF thrusters with deadband (eq. 4-5), ideal = u_mpc applied (planar models: clipped to bounds.u_min_N .. u_max_N), "
                      "schmitt = hysteresis, pwpf = pulse-width pulse-frequency, pwm = pulse width")
     u_max_N: float = key(50.0, unit="N", gt=0.0, doc="thrust of one ON thruster")
     deadband_N: float = key(5.0, unit="N", ge=0.0,
