@@ -48,6 +48,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from ..sim.faults import FaultHooks, resolve_faults
+from ..sim.plant import checked_step
+
 __all__ = ["MujocoPlant", "to_mjcf", "system_of", "attach", "parameter_values", "require_mujoco",
            "MASSLESS_KG", "MISSING_MESSAGE"]
 
@@ -482,7 +485,7 @@ def _param_vector(problem, params) -> np.ndarray:
     return np.ascontiguousarray(p, dtype=float)
 
 
-class MujocoPlant:
+class MujocoPlant(FaultHooks):
     """A plant stepped by MuJoCo: the model of a :class:`~spacempc.multibody.PlanarSystem`
     written by :func:`to_mjcf`, integrated with MuJoCo's RK4, inputs held over each sample.
 
@@ -552,46 +555,11 @@ class MujocoPlant:
         self.state_units = list(ocp.state_units)
         self.input_units = list(ocp.input_units)
         self.p_model = _param_vector(problem, params)
-        from spacempc.sim.faults import Fault
-
-        if isinstance(faults, Fault):
-            faults = (faults,)
-        faults = tuple(faults)
-        for i, f in enumerate(faults):
-            if not isinstance(f, Fault):
-                raise TypeError(f"faults[{i}]: expected a spacempc.sim.faults.Fault, got {type(f).__name__}")
-            f.check(self.nx, self.nu)
-        self.faults = faults
-        p = self.p_model
-        for f in faults:
-            p = np.asarray(f.plant_params(problem, p), dtype=float)
-        if p.shape != self.p_model.shape or not np.all(np.isfinite(p)):
-            raise ValueError(f"faults: expected finite plant parameters of shape {self.p_model.shape}, got {p!r}")
-        self.p = np.ascontiguousarray(p)
+        self.faults, self.p = resolve_faults(problem, faults, self.nx, self.nu, self.p_model)
         self._engine = _Engine(system, problem, self.p)
         self.mjcf = self._engine.xml
         self.model, self.data = self._engine.m, self._engine.d
         self.reset()
-
-    # -- hooks (as RK4Plant / FaultyPlant) ---------------------------------------------------
-    def reset(self) -> None:
-        """Clear every fault's memory (called by :func:`~spacempc.sim.simulate.simulate` per run)."""
-        for f in self.faults:
-            f.reset()
-
-    def transform_input(self, t: float, profile: np.ndarray, dt: float) -> np.ndarray:
-        """The forces acting on the plant (the faults' input hooks; identity without faults)."""
-        out = np.asarray(profile, dtype=float)
-        for f in self.faults:
-            out = f.transform_input(t, out, dt)
-        return out
-
-    def measure(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The state the controller sees (the faults' sensor hooks; a copy without faults)."""
-        y = np.array(x, dtype=float, copy=True)
-        for f in self.faults:
-            y = np.asarray(f.measure(t, y), dtype=float)
-        return y
 
     # -- integration ------------------------------------------------------------------------
     def step(self, t: float, x, profile, dt: float) -> np.ndarray:
@@ -600,20 +568,8 @@ class MujocoPlant:
         Parameters and errors as :meth:`spacempc.sim.plant.RK4Plant.step`: ``profile`` is
         ``(segments, nu)`` forces (N, N m) held over equal sub-intervals of ``dt`` (s).
         """
-        t = float(t)
-        dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt: expected a finite sampling period > 0 s, got {dt!r}")
-        if not math.isfinite(t):
-            raise ValueError(f"t: expected a finite time (s), got {t!r}")
-        x = np.ascontiguousarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"x: expected finite values, got {x!r}")
-        prof = self._check_profile(profile, "profile")
-        prof = self._check_profile(self.transform_input(t, prof, dt), "transform_input(...) result")
-        return self._engine.step(t, x, prof, dt / prof.shape[0], self.substeps)
+        t, x, prof, dt_seg = checked_step(self, t, x, profile, dt)
+        return self._engine.step(t, x, prof, dt_seg, self.substeps)
 
     def accelerations(self, x, u=None) -> np.ndarray:
         """``q''`` (spacempc's coordinate order) that MuJoCo computes at state ``x`` under the
@@ -623,16 +579,6 @@ class MujocoPlant:
             raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
         u = np.zeros(self.nu) if u is None else np.asarray(u, dtype=float).reshape(self.nu)
         return self._engine.accelerations(x, u)
-
-    def _check_profile(self, profile, name: str) -> np.ndarray:
-        prof = np.asarray(profile, dtype=float)
-        if prof.ndim == 1:
-            prof = prof.reshape(1, -1)
-        if prof.ndim != 2 or prof.shape[0] < 1 or prof.shape[1] != self.nu:
-            raise ValueError(f"{name}: expected forces of shape (segments, {self.nu}), got {np.shape(profile)}")
-        if not np.all(np.isfinite(prof)):
-            raise ValueError(f"{name}: expected finite forces (N), got {prof!r}")
-        return np.ascontiguousarray(prof)
 
     def __repr__(self) -> str:
         return (f"MujocoPlant(system={self.system.name!r}, nx={self.nx}, nu={self.nu}, substeps={self.substeps}, "

@@ -330,7 +330,51 @@ class ParameterMismatch(Fault):
         return f"ParameterMismatch(values={self.values}, scale={self.scale})"
 
 
-class FaultyPlant(RK4Plant):
+def resolve_faults(problem, faults, nx: int, nu: int, p_model: np.ndarray):
+    """``(faults, p)``: the faults as a checked tuple (a single :class:`Fault` allowed) and the
+    plant's actual parameters, ``p_model`` through every fault's parameter hook in order."""
+    if isinstance(faults, Fault):
+        faults = (faults,)
+    faults = tuple(faults)
+    for i, f in enumerate(faults):
+        if not isinstance(f, Fault):
+            raise TypeError(f"faults[{i}]: expected a spacempc.sim.faults.Fault, got {type(f).__name__}")
+        f.check(nx, nu)
+    p = p_model
+    for f in faults:
+        p = np.asarray(f.plant_params(problem, p), dtype=float)
+    if p.shape != p_model.shape or not np.all(np.isfinite(p)):
+        raise ValueError(f"faults: expected finite plant parameters of shape {p_model.shape}, got {p!r}")
+    return faults, np.ascontiguousarray(p)
+
+
+class FaultHooks:
+    """The plant hooks of a faulted plant (``self.faults``): input hooks in :meth:`transform_input`,
+    sensor hooks in :meth:`measure`, memory cleared by :meth:`reset` (each run)."""
+
+    faults: tuple = ()
+
+    def reset(self) -> None:
+        """Clear every fault's memory (called by :func:`~spacempc.sim.simulate.simulate` per run)."""
+        for f in self.faults:
+            f.reset()
+
+    def transform_input(self, t, profile, dt):
+        """The forces acting on the plant (the faults' input hooks; identity without faults)."""
+        out = np.asarray(profile, dtype=float)
+        for f in self.faults:
+            out = f.transform_input(t, out, dt)
+        return out
+
+    def measure(self, t, x):
+        """The state the controller sees (the faults' sensor hooks; a copy without faults)."""
+        y = np.array(x, dtype=float, copy=True)
+        for f in self.faults:
+            y = np.asarray(f.measure(t, y), dtype=float)
+        return y
+
+
+class FaultyPlant(FaultHooks, RK4Plant):
     """An :class:`~spacempc.sim.plant.RK4Plant` with faults injected.
 
     Parameters
@@ -356,39 +400,9 @@ class FaultyPlant(RK4Plant):
 
     def __init__(self, problem, faults: Sequence[Fault] = (), params=None, substeps: int = 1):
         super().__init__(problem, params=params, substeps=substeps)
-        if isinstance(faults, Fault):
-            faults = (faults,)
-        faults = tuple(faults)
-        for i, f in enumerate(faults):
-            if not isinstance(f, Fault):
-                raise TypeError(f"faults[{i}]: expected a spacempc.sim.faults.Fault, got {type(f).__name__}")
-            f.check(self.nx, self.nu)
-        self.faults = faults
         self.p_model = self.p.copy()
-        p = self.p
-        for f in faults:
-            p = np.asarray(f.plant_params(self.problem, p), dtype=float)
-        if p.shape != self.p_model.shape or not np.all(np.isfinite(p)):
-            raise ValueError(f"faults: expected finite plant parameters of shape {self.p_model.shape}, got {p!r}")
-        self.p = np.ascontiguousarray(p)
+        self.faults, self.p = resolve_faults(self.problem, faults, self.nx, self.nu, self.p_model)
         self.reset()
-
-    def reset(self) -> None:
-        """Clear every fault's memory (called by :func:`~spacempc.sim.simulate.simulate` per run)."""
-        for f in self.faults:
-            f.reset()
-
-    def transform_input(self, t, profile, dt):
-        out = np.asarray(profile, dtype=float)
-        for f in self.faults:
-            out = f.transform_input(t, out, dt)
-        return out
-
-    def measure(self, t, x):
-        y = np.array(x, dtype=float, copy=True)
-        for f in self.faults:
-            y = np.asarray(f.measure(t, y), dtype=float)
-        return y
 
     def __repr__(self):
         return (f"FaultyPlant(nx={self.nx}, nu={self.nu}, substeps={self.substeps}, "

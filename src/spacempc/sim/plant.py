@@ -96,6 +96,39 @@ def _names(problem, attr: str, n: int, prefix: str) -> list[str]:
     return [f"{prefix}{i + 1}" for i in range(n)] if prefix else [""] * n
 
 
+def check_profile(profile, name: str, nu: int) -> np.ndarray:
+    """``profile`` as a C-contiguous ``(segments, nu)`` array of finite forces (N, N m); a 1-D
+    profile is one segment. ``name`` is the argument named in the ``ValueError``."""
+    prof = np.asarray(profile, dtype=float)
+    if prof.ndim == 1:
+        prof = prof.reshape(1, -1)
+    if prof.ndim != 2 or prof.shape[0] < 1 or prof.shape[1] != nu:
+        raise ValueError(f"{name}: expected forces of shape (segments, {nu}), got {np.shape(profile)}")
+    if not np.all(np.isfinite(prof)):
+        raise ValueError(f"{name}: expected finite forces (N), got {prof!r}")
+    return np.ascontiguousarray(prof)
+
+
+def checked_step(plant, t, x, profile, dt):
+    """The checked arguments of a plant's ``step``: ``(t, x, prof, dt_seg)`` with the profile
+    through the plant's ``transform_input`` hook (checked before and after) and ``dt_seg`` the
+    length of one profile segment (s). Every plant (RK4, MuJoCo) validates the same way."""
+    t = float(t)
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt: expected a finite sampling period > 0 s, got {dt!r}")
+    if not math.isfinite(t):
+        raise ValueError(f"t: expected a finite time (s), got {t!r}")
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.shape != (plant.nx,):
+        raise ValueError(f"x: expected a state of shape ({plant.nx},), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"x: expected finite values, got {x!r}")
+    prof = check_profile(profile, "profile", plant.nu)
+    prof = check_profile(plant.transform_input(t, prof, dt), "transform_input(...) result", plant.nu)
+    return t, x, prof, dt / prof.shape[0]
+
+
 class RK4Plant:
     """Plant that integrates the model's dynamics kernel with classic RK4.
 
@@ -213,33 +246,10 @@ class RK4Plant:
         ValueError
             For a state or profile of the wrong shape or with non-finite entries, or ``dt <= 0``.
         """
-        t = float(t)
-        dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt: expected a finite sampling period > 0 s, got {dt!r}")
-        if not math.isfinite(t):
-            raise ValueError(f"t: expected a finite time (s), got {t!r}")
-        x = np.ascontiguousarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"x: expected finite values, got {x!r}")
-        prof = self._check_profile(profile, "profile")
-        prof = self._check_profile(self.transform_input(t, prof, dt), "transform_input(...) result")
-        dt_seg = dt / prof.shape[0]
+        t, x, prof, dt_seg = checked_step(self, t, x, profile, dt)
         if self._rk4 is not None:
             return self._rk4(t, x, prof, dt_seg, self.substeps, self.p)
         return rk4_step(self._f, t, x, prof, dt_seg, self.substeps, self.p)
-
-    def _check_profile(self, profile, name: str) -> np.ndarray:
-        prof = np.asarray(profile, dtype=float)
-        if prof.ndim == 1:
-            prof = prof.reshape(1, -1)
-        if prof.ndim != 2 or prof.shape[0] < 1 or prof.shape[1] != self.nu:
-            raise ValueError(f"{name}: expected forces of shape (segments, {self.nu}), got {np.shape(profile)}")
-        if not np.all(np.isfinite(prof)):
-            raise ValueError(f"{name}: expected finite forces (N), got {prof!r}")
-        return np.ascontiguousarray(prof)
 
     def __repr__(self) -> str:
         return f"RK4Plant(nx={self.nx}, nu={self.nu}, substeps={self.substeps}, p={self.p.tolist()})"
