@@ -122,6 +122,35 @@ def test_ir_kernel_equals_numba_on_the_same_body():
             np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(v).max()))
 
 
+def test_ir_kernel_math_calls_match_numba_bit_for_bit():
+    """Every math function of the IR translator (tanh: the C library's, as numba's own) gives
+    numba's bits, and a body with tanh (the cruise-speed reference of the planar costs) is one
+    the translator takes (so such kernels are not left to numba's slow typing)."""
+    from numba import njit
+
+    from spacempc import _implicit as imp
+
+    names = sorted(imp._IR_MATH)
+    body = "".join(f"out[{k}] = math.{nm}(x[{k}])\n" for k, nm in enumerate(names))
+    assert imp._ir_supported(body)
+    kern = imp.ir_kernel("mathcalls", ("x", "out"), body, tuple(sorted(FASTMATH)))
+
+    @njit(fastmath=FASTMATH)
+    def via_ir(x, out):
+        kern(x, out)
+
+    env = {"math": math}
+    exec("def ref(x, out):\n" + "".join("    " + ln + "\n" for ln in body.splitlines()), env)
+    ref = njit(fastmath=FASTMATH)(env["ref"])
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        x = np.abs(rng.normal(size=len(names))) * rng.choice([1e-9, 0.3, 3.0, 30.0]) + 1e-12
+        a, b = np.empty(len(names)), np.empty(len(names))
+        via_ir(x, a)
+        ref(x, b)
+        np.testing.assert_array_equal(a, b)
+
+
 def test_kernel_rejects_non_contiguous_arrays():
     from mb_models import servicer_ocp
     import spacempc as smp

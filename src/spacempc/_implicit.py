@@ -373,7 +373,9 @@ def _used_names(repl, reduced) -> set:
 # so that numba's disk cache, calling convention and optimisation pipeline are unchanged.
 
 _IR_MATH = {"sin": "llvm.sin.f64", "cos": "llvm.cos.f64", "sqrt": "llvm.sqrt.f64", "exp": "llvm.exp.f64",
-            "log": "llvm.log.f64", "fabs": "llvm.fabs.f64"}
+            "log": "llvm.log.f64", "fabs": "llvm.fabs.f64",
+            # no LLVM intrinsic: the C library's function, the one numba's own math.tanh calls
+            "tanh": "tanh"}
 
 
 def _ir_supported(body_src: str) -> bool:
@@ -426,7 +428,7 @@ def _ir_supported(body_src: str) -> bool:
 def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "arcp", "nsz", "afn")):
     """A numba intrinsic ``name(*argnames)`` (returns nothing) executing the straight-line
     Python ``body_src`` (assignments to locals and to array elements with constant indices,
-    ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs``, ``a, b = _sincos(e)``),
+    ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs/tanh``, ``a, b = _sincos(e)``),
     emitted as LLVM IR with the fast-math flags ``fastmath`` (those of :mod:`spacempc._jit`)."""
     import ast
 
@@ -457,8 +459,10 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                     vals[nm] = context.cast(builder, v, ty, types.float64)
 
             def fn(opname):
-                return mod.declare_intrinsic(opname, (), ir.FunctionType(f64, [f64])) if opname.startswith(
-                    "llvm.") else None
+                fty = ir.FunctionType(f64, [f64])
+                if opname.startswith("llvm."):
+                    return mod.declare_intrinsic(opname, (), fty)
+                return cgutils.get_or_insert_function(mod, fty, opname)
 
             def c(v):
                 return ir.Constant(f64, float(v))
