@@ -133,6 +133,8 @@ def test_ir_kernel_math_calls_match_numba_bit_for_bit():
     names = sorted(imp._IR_MATH)
     body = "".join(f"out[{k}] = math.{nm}(x[{k}])\n" for k, nm in enumerate(names))
     assert imp._ir_supported(body)
+    # a negative constant power (the pseudo-Huber cost's derivatives print x ** (-1.5))
+    assert imp._ir_supported("out[0] = x[0] ** (-1.5) + x[1] ** 2 - x[1] ** (-2)\n")
     kern = imp.ir_kernel("mathcalls", ("x", "out"), body, tuple(sorted(FASTMATH)))
 
     @njit(fastmath=FASTMATH)
@@ -149,6 +151,24 @@ def test_ir_kernel_math_calls_match_numba_bit_for_bit():
         via_ir(x, a)
         ref(x, b)
         np.testing.assert_array_equal(a, b)
+
+
+def test_ir_kernel_constant_powers():
+    from numba import njit
+
+    from spacempc import _implicit as imp
+
+    body = "out[0] = x[0] ** (-1.5)\nout[1] = x[1] ** 2\nout[2] = x[2] ** (-2)\nout[3] = x[0] ** 0.5\n"
+    kern = imp.ir_kernel("powers", ("x", "out"), body, tuple(sorted(FASTMATH)))
+
+    @njit(fastmath=FASTMATH)
+    def via_ir(x, out):
+        kern(x, out)
+
+    x = np.array([2.5, -1.7, 0.3])
+    out = np.empty(4)
+    via_ir(x, out)
+    np.testing.assert_allclose(out, [2.5 ** -1.5, 1.7 ** 2, 0.3 ** -2, 2.5 ** 0.5], rtol=1e-15)
 
 
 def test_kernel_rejects_non_contiguous_arrays():

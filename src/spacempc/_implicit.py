@@ -378,6 +378,20 @@ _IR_MATH = {"sin": "llvm.sin.f64", "cos": "llvm.cos.f64", "sqrt": "llvm.sqrt.f64
             "tanh": "tanh"}
 
 
+def _const_exponent(n):
+    """The number of a constant exponent node (``2``, ``-1.5``: printed as a negated constant),
+    or ``None``."""
+    import ast
+
+    if isinstance(n, ast.Constant) and isinstance(n.value, (int, float)) and not isinstance(n.value, bool):
+        return n.value
+    if (isinstance(n, ast.UnaryOp) and isinstance(n.op, (ast.USub, ast.UAdd))
+            and isinstance(n.operand, ast.Constant) and isinstance(n.operand.value, (int, float))
+            and not isinstance(n.operand.value, bool)):
+        return -n.operand.value if isinstance(n.op, ast.USub) else n.operand.value
+    return None
+
+
 def _ir_supported(body_src: str) -> bool:
     """Whether :func:`ir_kernel` translates every statement of ``body_src``."""
     import ast
@@ -398,7 +412,7 @@ def _ir_supported(body_src: str) -> bool:
                                                          for i in idx)
         if isinstance(n, ast.BinOp):
             if isinstance(n.op, ast.Pow):
-                return ok(n.left) and isinstance(n.right, ast.Constant)
+                return ok(n.left) and _const_exponent(n.right) is not None
             return isinstance(n.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)) and ok(n.left) and ok(n.right)
         if isinstance(n, ast.UnaryOp):
             return isinstance(n.op, (ast.USub, ast.UAdd)) and ok(n.operand)
@@ -495,7 +509,7 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                 if isinstance(n, ast.BinOp):
                     a = ev(n.left)
                     if isinstance(n.op, ast.Pow):
-                        e = n.right.value
+                        e = _const_exponent(n.right)
                         if float(e).is_integer() and 1 <= abs(e) <= 4:
                             out = a
                             for _ in range(int(abs(e)) - 1):

@@ -131,6 +131,24 @@ def _verdict(name: str, metrics: dict, out=None, err=None) -> None:
           f"(task.settle_band) at the end of the run", file=err)
 
 
+def _warn_if_prediction_unstable(name: str, metrics: dict, out=None) -> None:
+    """One warning line on stderr when the horizon's Euler step amplifies a decaying mode of the
+    model (``prediction_euler_growth`` above the limit): then C/GMRES optimises a prediction
+    that explodes, and no solver setting makes up for it."""
+    from spacempc.solver.discretisation import GROWTH_LIMIT
+
+    g = metrics.get("prediction_euler_growth")
+    if g is None or not g > GROWTH_LIMIT:
+        return
+    out = sys.stderr if out is None else out
+    lim = metrics.get("prediction_dtau_limit_s")
+    fix = (f"stable below T_f/N = {_fmt(lim)} s: raise solver.N or lower horizon.T_f_s, or soften the "
+           f"stiff element" if lim is not None else "raise solver.N or lower horizon.T_f_s")
+    print(f"spacempc: warning: {name}: the horizon step T_f/N is too large for the model's fastest "
+          f"modes: the Euler prediction grows a decaying mode {_fmt(g)}x over the horizon ({fix}; "
+          f"metrics.json: prediction_euler_growth)", file=out)
+
+
 def _warn_if_not_clean(name: str, metrics: dict, out=None) -> None:
     """One warning line on stderr when a run was not clean (degraded or failed samples, or an
     incomplete run): the headline numbers above it are then not the solver's best."""
@@ -164,6 +182,7 @@ def _cmd_run(args) -> int:
                             animate=args.animate)
     _print_metrics(str(args.scenario), metrics)
     _verdict(str(args.scenario), metrics)
+    _warn_if_prediction_unstable(str(args.scenario), metrics)
     _warn_if_not_clean(str(args.scenario), metrics)
     print(f"wrote {args.out}")
     return EXIT_OK
@@ -188,6 +207,7 @@ def _cmd_reproduce(args) -> int:
     for name, metrics in summary.items():
         _print_metrics(name, metrics)
         _verdict(name, metrics)
+        _warn_if_prediction_unstable(name, metrics)
         _warn_if_not_clean(name, metrics)
     print(f"wrote {args.out}")
     return EXIT_OK

@@ -204,6 +204,12 @@ class Metrics(Mapping):
     ``max_constraint_violation`` (largest value of a general inequality ``g > 0`` over the run,
     0 when never violated; any OCP with inequalities), ``max_joint_torque_Nm``,
     ``max_grasp_force_N`` and ``max_grasp_torque_Nm`` (the grasp springs' and dampers' load).
+    Runs built from a scenario add ``prediction_euler_growth`` (how much the horizon's forward
+    Euler step amplifies the worst decaying mode of ``f_x`` at ``x0`` over the final horizon; 1
+    when none grows) and, when it exceeds
+    :data:`spacempc.solver.discretisation.GROWTH_LIMIT`, ``prediction_dtau_limit_s`` (the step
+    below which those modes decay in the prediction); see
+    :func:`spacempc.solver.discretisation.check_euler_step`.
     """
 
     n_samples: int | None = _m("samples", rank=21, show=(_C,))
@@ -243,6 +249,9 @@ class Metrics(Mapping):
     max_joint_torque_Nm: float | None = _m("max joint torque", "N m", rank=26, show=(_S,), optional=True)
     max_grasp_force_N: float | None = _m("max grasp force", "N", rank=26, show=(_S, _C), optional=True)
     max_grasp_torque_Nm: float | None = _m("max grasp torque", "N m", rank=27, optional=True)
+    # the horizon's Euler step against the model's modes at x0 (spacempc.solver.discretisation)
+    prediction_euler_growth: float | None = _m("prediction growth", rank=28, optional=True)
+    prediction_dtau_limit_s: float | None = _m("stable prediction step", "s", rank=29, optional=True)
 
     # -- the mapping view -----------------------------------------------------------------------
     def _present(self) -> list[str]:
@@ -441,7 +450,8 @@ def compute(result, task: Objective) -> Metrics:
     if task.separations and tt.size:
         d = [np.hypot(xx[:, a] - xx[:, c], xx[:, b] - xx[:, e]) for a, b, c, e in task.separations]
         m["min_separation_m"] = _nan_stat(np.min, np.concatenate(d))
-    for key in ("max_constraint_violation", "max_joint_torque_Nm", "max_grasp_force_N", "max_grasp_torque_Nm"):
+    for key in ("max_constraint_violation", "max_joint_torque_Nm", "max_grasp_force_N", "max_grasp_torque_Nm",
+                "prediction_euler_growth", "prediction_dtau_limit_s"):
         if result.meta.get(key) is not None:
             m[key] = float(result.meta[key])
     isp = result.meta.get("isp_s")
