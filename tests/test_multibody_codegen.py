@@ -153,6 +153,31 @@ def test_ir_kernel_math_calls_match_numba_bit_for_bit():
         np.testing.assert_array_equal(a, b)
 
 
+def test_ir_unsupported_statement_names_the_first_one():
+    from spacempc import _implicit as imp
+
+    assert imp._ir_unsupported_statement("a = x[0] * 2.0\nout[0] = math.tanh(a) ** (-1.5)\n") is None
+    bad = imp._ir_unsupported_statement("a = x[0]\nout[0] = math.atan2(a, x[1])\nout[1] = abs(a)\n")
+    assert bad == "out[0] = math.atan2(a, x[1])"
+
+
+@pytest.mark.slow
+def test_planar_cooperative_kernels_all_go_to_llvm_ir():
+    """The 13-DOF cooperative model (cruise reference: tanh; pseudo-Huber: x ** (-1.5)) derives
+    without a kernel falling back to numba's typing (which took minutes to compile)."""
+    import warnings
+
+    from spacempc import codegen
+    from spacempc.models.planar import planar_cooperative
+
+    ocp = planar_cooperative(v_cruise=0.5, cruise_tau_s=4.0, huber_m=0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        src = codegen._derive(ocp).source
+    for name in ("f", "hxhu", "hu", "f_dir", "hxhu_dir"):
+        assert f"_{name}_ir = ir_kernel(" in src
+
+
 def test_ir_kernel_constant_powers():
     from numba import njit
 

@@ -392,6 +392,21 @@ def _const_exponent(n):
     return None
 
 
+def _ir_unsupported_statement(body_src: str) -> str | None:
+    """The first statement of ``body_src`` (shortened) that :func:`ir_kernel` does not take."""
+    import ast
+
+    try:
+        tree = ast.parse(body_src)
+    except SyntaxError as e:
+        return f"not Python: {e}"
+    for st in tree.body:
+        text = ast.unparse(st)
+        if not _ir_supported(text):
+            return text if len(text) <= 120 else text[:117] + "..."
+    return None
+
+
 def _ir_supported(body_src: str) -> bool:
     """Whether :func:`ir_kernel` translates every statement of ``body_src``."""
     import ast
@@ -953,6 +968,14 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
             cargs = ", ".join(a if a in scal else f"address({a})" for a in args)
             body.append(f"    _{name}_x({cargs})")
         else:
+            # still correct, but numba types every statement (~10 ms each): say so, so that a
+            # construct the translator lacks never silently costs minutes of compile time
+            import warnings
+
+            bad = _ir_unsupported_statement(src)
+            warnings.warn(f"{ocp.name}: kernel {name} has a statement the LLVM IR translator does not "
+                          f"take ({bad}); it is compiled by numba's typing instead, which is slow for "
+                          f"large kernels", RuntimeWarning, stacklevel=2)
             body.append("@njit(cache=True, fastmath=FASTMATH)")
             body.append(f"def {sig}:")
             body.extend("    " + ln for ln in src.splitlines())
