@@ -83,3 +83,16 @@ def test_paper_scenarios_pass_the_check():
         m = built.simulate().metrics()
         assert m["prediction_euler_growth"] == chk.growth
         assert "prediction_dtau_limit_s" not in m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["planar_direct", "planar_cooperative", "planar_cooperative_free"])
+def test_planar_scenarios_pass_the_check(name):
+    """The shipped planar scenarios predict with a stable step (the cooperative ones' first
+    grasp values grew their fastest modes 3.4e58x over the horizon: docs/decisions.md)."""
+    from spacempc import factories
+    from spacempc.runs import _as_scenario
+
+    s = _as_scenario(name)
+    chk = check_euler_step(factories.build_ocp(s), s.horizon.T_f_s, s.solver.N, s.task.x0)
+    assert chk.ok, chk.message()

@@ -184,7 +184,7 @@ def cooperative_geometry(body_size_m=(2.0, 2.0), servicer_size_m=(1.0, 1.0), lin
 def cooperative_system(body_mass_kg=400.0, body_inertia_kgm2=266.67, body_size_m=(2.0, 2.0),
                        servicer_mass_kg=90.0, servicer_inertia_kgm2=15.0, servicer_size_m=(1.0, 1.0),
                        link_length_m=1.0, link_mass_kg=10.0, joint_damping_Nms_per_rad=0.0,
-                       grasp_stiffness=(2e3, 2e3, 200.0), grasp_damping=(400.0, 400.0, 40.0),
+                       grasp_stiffness=(1e3, 1e3, 100.0), grasp_damping=(100.0, 100.0, 10.0),
                        thrust_N=(50.0,) * 8, joint_torque_Nm=20.0, wheel_torque_Nm=5.0,
                        mean_motion_rad_s=1.13e-3, name="planar_cooperative"):
     """The :class:`~spacempc.multibody.PlanarSystem` of ``planar_cooperative``."""
@@ -229,8 +229,8 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
                        body_size_m=(2.0, 2.0), servicer_mass_kg: float = 90.0,
                        servicer_inertia_kgm2: float = 15.0, servicer_size_m=(1.0, 1.0),
                        link_length_m: float = 1.0, link_mass_kg: float = 10.0,
-                       joint_damping_Nms_per_rad: float = 0.0, grasp_stiffness=(2e3, 2e3, 200.0),
-                       grasp_damping=(400.0, 400.0, 40.0), keepout_m: float = 2.5,
+                       joint_damping_Nms_per_rad: float = 0.0, grasp_stiffness=(1e3, 1e3, 100.0),
+                       grasp_damping=(100.0, 100.0, 10.0), keepout_m: float = 2.5,
                        keepout_weight: float = 1e-2, mean_motion_rad_s: float = 1.13e-3, *, Q=None,
                        R=None, r_dummy=None, g1: float = 1.0, u_min=None, u_max=None, x_target=None,
                        S_f=None, w_opposing: float = 0.0, w_fuel: float = 0.0,
@@ -324,9 +324,9 @@ class PlanarCooperativeModel(ModelSection):
     link_mass_kg: float = key(10.0, unit="kg", gt=0.0, doc="mass of every arm link (uniform rod)")
     joint_damping_Nms_per_rad: float = key(0.0, unit="N m s/rad", ge=0.0, doc="viscous damping of every joint")
     grasp_stiffness: tuple[float, float, float] = key(
-        (2e3, 2e3, 200.0), unit="N/m, N/m, N m/rad", doc="grasp spring (x, y in the body frame, rotation)")
+        (1e3, 1e3, 100.0), unit="N/m, N/m, N m/rad", doc="grasp spring (x, y in the body frame, rotation)")
     grasp_damping: tuple[float, float, float] = key(
-        (400.0, 400.0, 40.0), unit="N s/m, N s/m, N m s/rad", doc="grasp damper (x, y, rotation)")
+        (100.0, 100.0, 10.0), unit="N s/m, N s/m, N m s/rad", doc="grasp damper (x, y, rotation)")
     keepout_m: float = key(2.5, unit="m", gt=0.0,
                            doc="minimum distance between each base's centre and the passive body's centre")
     keepout_weight: float = key(1e-2, unit="-", gt=0.0, doc="dummy-input weight of the keep-out inequalities")
