@@ -103,17 +103,22 @@ def test_ir_kernel_equals_numba_on_the_same_body():
     src = codegen._derive(m.ocp).source.replace("cache=True", "cache=False")
     ns: dict = {"__name__": "spacempc_test_ir_kernel"}
     exec(compile(src, "<generated>", "exec"), ns)
-    # f (the smallest kernel with every construct: sincos pairs, solves, powers, divisions)
-    body = ns["_f_body"]
+    # f (the smallest kernel with every construct: sincos pairs, solves, powers, divisions,
+    # derived parameters); the reference computes its derived parameters on every call
+    body = ns["_f_pre"] + "\n" + ns["_f_body"]
+    assert ns["_f_derived"] and ns["_f_pre"].strip()
     ref_src = "def f_py(t, x, u, p, out):\n" + "".join("    " + ln + "\n" for ln in body.splitlines() if ln)
     env = {"math": math, "_sincos": ns["_sincos"]}
     exec(ref_src, env)
     ref = njit(fastmath=FASTMATH)(env["f_py"])
     rng = np.random.default_rng(2)
     ocp = m.ocp
-    for _ in range(5):
+    ps = [ocp.param_defaults * (1 + 0.1 * rng.normal(size=ocp.np)) for _ in range(3)]
+    # the kernel keeps its derived parameters between calls: alternate between parameter
+    # vectors (and repeat one) so that both the kept and the recomputed values are checked
+    for k in (0, 1, 1, 2, 0, 0, 2):
         x, z = rng.normal(size=ocp.nx), rng.normal(size=ocp.nuc)
-        p = ocp.param_defaults * (1 + 0.1 * rng.normal(size=ocp.np))
+        p = ps[k].copy()
         a = [np.empty(ocp.nx)]
         b = [np.empty(ocp.nx)]
         ns["f"](0.3, x, z, p, *a)

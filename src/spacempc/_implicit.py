@@ -344,16 +344,136 @@ class _Trig:
     def depends(self, v, fs) -> bool:
         return v in fs or any(sn in fs or self.partner[sn] in fs for sn in self.by_sym.get(v, ()))
 
-    def lines(self, used_names: set, ind: str) -> list[str]:
-        """The plan's lines that compute the pairs in ``used_names`` (with what they need)."""
-        need = set(used_names)
+    def lines(self, used_names: set, ind: str, have: set = frozenset()) -> list[str]:
+        """The plan's lines that compute the pairs in ``used_names`` (with what they need),
+        except those in ``have`` (already computed: derived parameters)."""
+        need = set(used_names) - set(have)
         keep = [False] * len(self.plan)
         for k in range(len(self.plan) - 1, -1, -1):
             defs, deps, _ = self.plan[k]
             if defs & need:
                 keep[k] = True
-                need |= deps
+                need |= set(deps) - set(have)
         return [f"{ind}{src}" for k, (_, _, src) in enumerate(self.plan) if keep[k]]
+
+    def closure(self, used_names: set) -> set:
+        """``used_names`` and the names of the pairs that computing them needs."""
+        need = set(used_names)
+        for k in range(len(self.plan) - 1, -1, -1):
+            defs, deps, _ = self.plan[k]
+            if defs & need:
+                need |= deps
+        return need
+
+    def param_only(self, sym) -> bool:
+        """Whether ``sym`` is a pair of an angle of parameters only (e.g. a thruster direction)."""
+        d = self.dth.get(sym)
+        return d is not None and all(v.name.startswith("p[") for v in d)
+
+
+class _Lift:
+    """Parameter-only subexpressions of a kernel's expressions, lifted out as *derived
+    parameters* (``_pdK``): the maximal subtrees whose symbols are all parameters (``p[k]``) or
+    pairs of parameter angles (thruster directions, joint offsets), and the parameter-only
+    groups of the terms of a sum or the factors of a product (``p[4] + p[15] + p[0]``,
+    ``(p[2]*p[2] + p[3]*p[3])*p[0]``). A kernel computes them in a block that runs only when
+    ``p`` differs (bit for bit) from the ``p`` of its previous call (:func:`ir_kernel`), so
+    they cost nothing per stage of a horizon."""
+
+    def __init__(self, trig: _Trig):
+        self.trig = trig
+        self.derived: dict = {}  # expression -> symbol
+        self.memo: dict = {}
+
+    def is_par(self, e, fs=None) -> bool:
+        fs = e.free_symbols if fs is None else fs
+        return bool(fs) and all(v.name.startswith(("p[", "_pd")) or self.trig.param_only(v) for v in fs)
+
+    def _sym(self, e):
+        if e not in self.derived:
+            self.derived[e] = se.Symbol(f"_pd{len(self.derived)}")
+        return self.derived[e]
+
+    def __call__(self, e):
+        if e.is_Number or isinstance(e, se.Symbol):
+            return e
+        if e in self.memo:
+            return self.memo[e]
+        fs = e.free_symbols
+        cls = type(e).__name__
+        if self.is_par(e, fs):
+            out = self._sym(e)
+        elif cls in ("Add", "Mul"):
+            args = self._collect(e) if cls == "Add" else e.args
+            par = [a for a in args if not a.is_Number and self.is_par(a)]
+            num = [a for a in args if a.is_Number]
+            rest = [self(a) for a in args if not a.is_Number and not self.is_par(a)]
+            op = se.Add if cls == "Add" else se.Mul
+            if len(par) == 1 and isinstance(par[0], se.Symbol):
+                grp = par
+            elif par:
+                # a product keeps its numeric factor with the parameters; a sum its constant
+                grp, num = [self._sym(op(*(par + num)))], []
+            else:
+                grp = []
+            out = op(*(grp + num + rest))
+        elif cls == "Pow":
+            out = se.Pow(self(e.args[0]), e.args[1])
+        elif e.args and type(e).__name__ in _FUNCS:
+            out = e.func(*[self(a) for a in e.args])
+        else:
+            out = e
+        self.memo[e] = out
+        return out
+
+    def _collect(self, e):
+        """The terms of the sum ``e``, those that differ only in parameter factors combined
+        (``x*p[1] + x*p[2]`` -> ``x*_pdK`` with ``_pdK = p[1] + p[2]``)."""
+        groups: dict = {}
+        for a in e.args:
+            if type(a).__name__ == "Mul":
+                par = [f for f in a.args if f.is_Number or self.is_par(f)]
+                rest = [f for f in a.args if not (f.is_Number or self.is_par(f))]
+            elif a.is_Number or self.is_par(a):
+                par, rest = [a], []
+            else:
+                par, rest = [], [a]
+            key = se.Mul(*rest) if rest else se.Integer(1)
+            groups.setdefault(key, []).append(se.Mul(*par) if par else se.Integer(1))
+        if all(len(v) == 1 for v in groups.values()):
+            return e.args
+        out = []
+        for k, v in groups.items():
+            if len(v) == 1:
+                out.append(k * v[0])
+                continue
+            c = se.Add(*v)
+            if c.is_Number:
+                out.append(k * c)
+            elif k == 1:
+                out.append(c)
+            else:
+                out.append(se.Mul(k, self._sym(c)))
+        return out
+
+    def lines(self, used: set, ind: str):
+        """``(pre lines, names)``: the lines computing the derived parameters and parameter
+        pairs in ``used`` (a set of names), and those names in order."""
+        trig = self.trig
+        exprs = [(s, e) for e, s in self.derived.items() if s.name in used]
+        pairs = sorted((v for v in trig.dth if trig.param_only(v) and v.name in used), key=lambda v: v.name)
+        names = [s.name for s, _ in exprs] + [v.name for v in pairs]
+        if not names:
+            return [], []
+        repl, reduced = _cse([e for _, e in exprs])
+        ren = {s: se.Symbol(f"_px{k}") for k, (s, _) in enumerate(repl)}
+        repl = [(ren[s], e.xreplace(ren)) for s, e in repl]
+        reduced = [e.xreplace(ren) for e in reduced]
+        need = _used_names(repl, reduced) | {v.name for v in pairs}
+        out = trig.lines(need, ind)
+        out += [f"{ind}{s} = {_pr(e)}" for s, e in repl]
+        out += [f"{ind}{s} = {_pr(e)}" for (s, _), e in zip(exprs, reduced)]
+        return out, names
 
 
 def _used_names(repl, reduced) -> set:
@@ -423,11 +543,20 @@ def _ir_supported(body_src: str) -> bool:
     return True
 
 
-def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "arcp", "nsz", "afn")):
+def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "arcp", "nsz", "afn"),
+              pre_src: str = "", derived: tuple = ()):
     """A numba intrinsic ``name(*argnames)`` (returns nothing) executing the straight-line
     Python ``body_src`` (assignments to locals and to array elements with constant indices,
     ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs``, ``a, b = _sincos(e)``),
-    emitted as LLVM IR with the fast-math flags ``fastmath`` (those of :mod:`spacempc._jit`)."""
+    emitted as LLVM IR with the fast-math flags ``fastmath`` (those of :mod:`spacempc._jit`).
+
+    ``pre_src`` (the same statements, reading only the parameters ``p``) computes the
+    ``derived`` names that ``body_src`` uses. It runs only when one of the ``p[k]`` it reads
+    differs bit for bit from that of the kernel's previous run: the kernel keeps those ``p[k]``
+    and the derived values in two private global arrays (initially NaN, so the first call
+    computes them). The values are the same whether computed now or kept, so results never
+    depend on the order of calls. Not safe for concurrent calls from several threads (the
+    kernels run under the GIL: numba's ``nogil`` is not used)."""
     import ast
 
     from llvmlite import ir
@@ -436,6 +565,9 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
     from numba.extending import intrinsic
 
     tree = ast.parse(body_src)
+    pre_tree = ast.parse(pre_src) if derived else None
+    pre_idx = sorted({n.slice.value for n in ast.walk(pre_tree) if isinstance(n, ast.Subscript)
+                      and isinstance(n.value, ast.Name) and n.value.id == "p"}) if derived else []
     flags = tuple(fastmath)
     (p0, p1, p2), two_over_pi, s_coef, c_coef = _SINCOS_CONST
     f64 = ir.DoubleType()
@@ -447,6 +579,7 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
             mod = builder.module
             intp = context.get_value_type(types.intp)
             vals: dict = {}
+            lazy: dict = {}
             arrays: dict = {}
             for nm, ty, v in zip(argnames, sg.args, args):
                 if isinstance(ty, types.Array):
@@ -482,6 +615,8 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                 if isinstance(n, ast.Constant):
                     return c(n.value)
                 if isinstance(n, ast.Name):
+                    if n.id in lazy:
+                        return builder.load(lazy[n.id])
                     return vals[n.id]
                 if isinstance(n, ast.Subscript):
                     return builder.load(ptr(n))
@@ -538,15 +673,47 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                 pc.add_incoming(c_lib, b_other)
                 return ps, pc
 
-            for st in tree.body:
-                tgt = st.targets[0]
-                if isinstance(tgt, ast.Tuple):
-                    s, co = sincos(ev(st.value.args[0]))
-                    vals[tgt.elts[0].id], vals[tgt.elts[1].id] = s, co
-                elif isinstance(tgt, ast.Name):
-                    vals[tgt.id] = ev(st.value)
-                else:
-                    builder.store(ev(st.value), ptr(tgt))
+            def run(stmts):
+                for st in stmts:
+                    tgt = st.targets[0]
+                    if isinstance(tgt, ast.Tuple):
+                        s, co = sincos(ev(st.value.args[0]))
+                        vals[tgt.elts[0].id], vals[tgt.elts[1].id] = s, co
+                    elif isinstance(tgt, ast.Name):
+                        vals[tgt.id] = ev(st.value)
+                    else:
+                        builder.store(ev(st.value), ptr(tgt))
+
+            if derived:
+                i64 = ir.IntType(64)
+                gp = ir.GlobalVariable(mod, ir.ArrayType(f64, len(pre_idx)), mod.get_unique_name(f"_{name}_pkept"))
+                gp.linkage = "internal"
+                gp.initializer = ir.Constant(ir.ArrayType(f64, len(pre_idx)), [float("nan")] * len(pre_idx))
+                gd = ir.GlobalVariable(mod, ir.ArrayType(f64, len(derived)), mod.get_unique_name(f"_{name}_derived"))
+                gd.linkage = "internal"
+                gd.initializer = ir.Constant(ir.ArrayType(f64, len(derived)), [0.0] * len(derived))
+                zero32 = ir.Constant(ir.IntType(32), 0)
+
+                def slot(g, j):
+                    return builder.gep(g, [zero32, ir.Constant(ir.IntType(32), j)])
+
+                pvals = [builder.load(ptr(ast.parse(f"p[{k}]", mode="eval").body)) for k in pre_idx]
+                changed = ir.Constant(ir.IntType(1), 0)
+                for j, v in enumerate(pvals):
+                    kept = builder.load(slot(gp, j))
+                    ne = builder.icmp_unsigned("!=", builder.bitcast(v, i64), builder.bitcast(kept, i64))
+                    changed = builder.or_(changed, ne)
+                with builder.if_then(changed, likely=False):
+                    run(pre_tree.body)
+                    for j, nm in enumerate(derived):
+                        builder.store(vals[nm], slot(gd, j))
+                    for j, v in enumerate(pvals):
+                        builder.store(v, slot(gp, j))
+                # loaded where used, not all at the start: ~40 values live through the whole
+                # kernel spilled to the stack and made it slower than recomputing them
+                for j, nm in enumerate(derived):
+                    lazy[nm] = slot(gd, j)
+            run(tree.body)
             return context.get_dummy_value()
 
         return sig, codegen
@@ -639,10 +806,13 @@ class _Kernel:
             lines.append(f"{ind}{out[i]} = " + (" - ".join([head] + terms) if terms else head))
         return lines
 
-    def body(self, solves, outputs, ind="    "):
+    def body(self, solves, outputs, ind="    ", lift: "_Lift | None" = None):
         """Lines of a kernel: ``solves`` is ``[(out_symbols, rhs_exprs), ...]`` in order (the
-        first one is ``a = M^-1 r``), ``outputs`` ``[(target, expr), ...]`` after the last."""
+        first one is ``a = M^-1 r``), ``outputs`` ``[(target, expr), ...]`` after the last.
+        With ``lift``, parameter-only subexpressions become derived parameters: the lines
+        that compute them and their names are left in :attr:`pre` (``(lines, names)``)."""
         n = self.n
+        self.pre = ([], [])
         level: dict = {}
         for k, (syms, _) in enumerate(solves):
             for s in syms:
@@ -654,11 +824,18 @@ class _Kernel:
             flat += list(rhs)
             sizes.append(len(rhs))
         flat += [e for _, e in outputs]
+        if lift is not None:
+            flat = [lift(e) for e in flat]
         repl, reduced = _cse(flat)
         for s, e in repl:
             level[s] = max([level.get(v, 0) for v in e.free_symbols], default=0)
         done = [False] * len(repl)
-        lines: list[str] = self.trig.lines(_used_names(repl, reduced), ind)
+        used = _used_names(repl, reduced)
+        have: set = set()
+        if lift is not None:
+            self.pre = lift.lines(self.trig.closure(used), ind)
+            have = set(self.pre[1])
+        lines: list[str] = self.trig.lines(used, ind, have)
 
         def emit_upto(k):
             for idx, (s, e) in enumerate(repl):
@@ -860,8 +1037,17 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     def Rw(i, w):  # d(M a - r)_i / dw at fixed a
         return _add([gMel(i, j, w) * As[j] for j in range(na)]) - gr[i].get(w, zero)
 
-    hh = {w: gG.get(w, zero) + _add([lmd[k] * gf[k].get(w, zero) for k in range(nx)])
-          - _add([nus[i] * Rw(i, w) for i in range(na)]) for w in W}
+    # the adjoint term nu' R_w as the gradient of the scalar s = nu' (M a - r) at fixed nu, a:
+    # with the symmetric weights w_ij = nu_i a_j + nu_j a_i (i > j) and w_ii = nu_i a_i,
+    # s = sum_{i>=j} w_ij M_ij - nu' r, and its derivative through an angle pair,
+    # ds/d(pair), is the same expression for every coordinate that turns that angle: summed
+    # once per pair instead of once per (i, j) and coordinate
+    wts = [[nus[i] * As[j] + nus[j] * As[i] if i != j else nus[i] * As[i] for j in range(i + 1)] for i in range(na)]
+    s_res = (_add([wts[i][j] * M[i][j] for i in range(na) for j in range(i + 1) if M[i][j] != 0])
+             - _add([nus[i] * r[i] for i in range(na)]))
+    gs = grad(s_res, W)
+    hh = {w: gG.get(w, zero) + _add([lmd[k] * gf[k].get(w, zero) for k in range(nx)]) - gs.get(w, zero)
+          for w in W}
     hx = [hh[w] for w in xs]
     hz = [hh[w] for w in zs]
     fa = [[e.diff(aj) for aj in As] for e in fvec]
@@ -902,6 +1088,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     hvv = [trig.diff(trig.diff(G, zs[i]), zs[i]) for i in iv] or [zero]
 
     K = _Kernel(M, trig)
+    lift = _Lift(trig)
     sol_a = (As, r)
     sol_nu = (nus, Ha)
     sol_da = (das, minus_dR)
@@ -912,14 +1099,19 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         # compiled from LLVM IR, not inlined: see the module docstring
         name, args = sig.split("(", 1)
         args = [a.strip() for a in args.rstrip(")").split(",")]
-        src = "\n".join(K.body(solves, outputs, ind=""))
-        if _ir_supported(src):
+        src = "\n".join(K.body(solves, outputs, ind="", lift=lift))
+        pre_src, derived = "\n".join(K.pre[0]), tuple(K.pre[1])
+        if _ir_supported(pre_src + "\n" + src):
             # the kernel: LLVM IR from its Python body, a C callback (cfunc) of float64 scalars
             # and array addresses, registered under a symbol; the njit wrapper calls it by name
             scal = {"t", "dt"}
             ctys = ", ".join("types.float64" if a in scal else "types.uint64" for a in args)
             body.append(f"_{name}_body = \"\"\"\n{src}\n\"\"\"")
-            body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(FASTMATH)))")
+            # derived parameters: computed when p changes (see ir_kernel), then loaded
+            body.append(f"_{name}_pre = \"\"\"\n{pre_src}\n\"\"\"")
+            body.append(f"_{name}_derived = {derived!r}")
+            body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(FASTMATH)), "
+                        f"_{name}_pre, _{name}_derived)")
             body.append("")
             body.append("")
             body.append(f"@cfunc(types.void({ctys}), cache=True)")
@@ -937,7 +1129,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         else:
             body.append("@njit(cache=True, fastmath=FASTMATH)")
             body.append(f"def {sig}:")
-            body.extend("    " + ln for ln in src.splitlines())
+            body.extend("    " + ln for ln in (pre_src + "\n" + src).strip("\n").splitlines())
         body.append("")
         body.append("")
 
