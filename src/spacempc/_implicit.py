@@ -384,10 +384,25 @@ class _Lift:
         self.trig = trig
         self.derived: dict = {}  # expression -> symbol
         self.memo: dict = {}
+        self.kinds: dict = {}
+
+    def _kind(self, e) -> int:
+        """0: a number, 1: parameters only (and numbers), 2: anything else (memoised)."""
+        k = self.kinds.get(e)
+        if k is None:
+            if e.is_Number:
+                k = 0
+            elif isinstance(e, se.Symbol):
+                k = 1 if e.name.startswith(("p[", "_pd")) or self.trig.param_only(e) else 2
+            elif not e.args or type(e).__name__ not in ("Add", "Mul", "Pow") + tuple(_FUNCS):
+                k = 2 if e.free_symbols else 0
+            else:
+                k = max(self._kind(a) for a in e.args)
+            self.kinds[e] = k
+        return k
 
     def is_par(self, e, fs=None) -> bool:
-        fs = e.free_symbols if fs is None else fs
-        return bool(fs) and all(v.name.startswith(("p[", "_pd")) or self.trig.param_only(v) for v in fs)
+        return self._kind(e) == 1
 
     def _sym(self, e):
         if e not in self.derived:
@@ -399,9 +414,8 @@ class _Lift:
             return e
         if e in self.memo:
             return self.memo[e]
-        fs = e.free_symbols
         cls = type(e).__name__
-        if self.is_par(e, fs):
+        if self.is_par(e):
             out = self._sym(e)
         elif cls in ("Add", "Mul"):
             args = self._collect(e) if cls == "Add" else e.args
@@ -428,7 +442,8 @@ class _Lift:
 
     def _collect(self, e):
         """The terms of the sum ``e``, those that differ only in parameter factors combined
-        (``x*p[1] + x*p[2]`` -> ``x*_pdK`` with ``_pdK = p[1] + p[2]``)."""
+        (``x*p[1] + x*p[2]`` -> ``x*_pdK`` with ``_pdK = p[1] + p[2]``), then those with the
+        same parameter factor (``x*_pd1 + y*_pd1`` -> ``(x + y)*_pd1``)."""
         groups: dict = {}
         for a in e.args:
             if type(a).__name__ == "Mul":
@@ -440,20 +455,24 @@ class _Lift:
                 par, rest = [], [a]
             key = se.Mul(*rest) if rest else se.Integer(1)
             groups.setdefault(key, []).append(se.Mul(*par) if par else se.Integer(1))
-        if all(len(v) == 1 for v in groups.values()):
+        terms = []  # (non-parameter part, parameter coefficient)
+        for k, v in groups.items():
+            c = se.Add(*v)
+            if len(v) > 1 and not c.is_Number and k != 1:
+                c = self._sym(c)
+            terms.append((k, c))
+        # then the parts that share a (non-numeric) coefficient: x*_pd1 + y*_pd1 -> (x + y)*_pd1
+        by_c: dict = {}
+        for k, c in terms:
+            by_c.setdefault(c if not c.is_Number and k != 1 else (k, c), []).append(k)
+        if len(by_c) == len(e.args):
             return e.args
         out = []
-        for k, v in groups.items():
-            if len(v) == 1:
-                out.append(k * v[0])
-                continue
-            c = se.Add(*v)
-            if c.is_Number:
-                out.append(k * c)
-            elif k == 1:
-                out.append(c)
+        for c, ks in by_c.items():
+            if isinstance(c, tuple):
+                out.append(c[0] * c[1])
             else:
-                out.append(se.Mul(k, self._sym(c)))
+                out.append(se.Mul(se.Add(*ks), c) if len(ks) > 1 else ks[0] * c)
         return out
 
     def lines(self, used: set, ind: str):
