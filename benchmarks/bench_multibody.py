@@ -45,8 +45,6 @@ def _model(key):
 
 def kernel_profile(prob) -> dict:
     """ns per call of the big kernels and their operation counts."""
-    import ast
-
     from numba import njit
 
     pm = prob.problem
@@ -80,18 +78,26 @@ def kernel_profile(prob) -> dict:
             loop(w, K, x, z, lm, dx, dz, dl, ox, oz, p)
             ts.append(time.thread_time() - t0)
         out[f"{name}_ns"] = 1e9 * float(np.median(ts)) / K
-        src = getattr(pm, f"_{name}_body", "")
-        mul = add = sc = 0
-        for node in ast.walk(ast.parse(src)):
-            if isinstance(node, ast.BinOp):
-                if isinstance(node.op, (ast.Mult, ast.Div)):
-                    mul += 1
-                elif isinstance(node.op, (ast.Add, ast.Sub)):
-                    add += 1
-            elif isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_sincos":
-                sc += 1
-        out[f"{name}_ops"] = (mul, add, sc)
+        out[f"{name}_ops"] = _ops(getattr(pm, f"_{name}_body", ""))
+        # the derived parameters: computed only when p changes (not per call)
+        out[f"{name}_pre_ops"] = _ops(getattr(pm, f"_{name}_pre", ""))
     return out
+
+
+def _ops(src: str) -> tuple[int, int, int]:
+    """(multiplications and divisions, additions and subtractions, sincos pairs) of a body."""
+    import ast
+
+    mul = add = sc = 0
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.BinOp):
+            if isinstance(node.op, (ast.Mult, ast.Div)):
+                mul += 1
+            elif isinstance(node.op, (ast.Add, ast.Sub)):
+                add += 1
+        elif isinstance(node, ast.Call) and getattr(node.func, "id", "") == "_sincos":
+            sc += 1
+    return mul, add, sc
 
 
 def first_run(key: str) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -152,6 +158,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-first-run", action="store_true")
     ap.add_argument("--out", type=Path, default=None, help="write the table there")
     ap.add_argument("--name", default="multibody.md", help="file name of the table in --out")
+    ap.add_argument("--no-ipopt", nargs="*", default=[], choices=list(SYSTEMS),
+                    help="systems to run without IPOPT (its closed loop on the two-servicer system takes long)")
     args = ap.parse_args(argv)
 
     import spacempc as smp
@@ -188,11 +196,14 @@ def main(argv=None) -> int:
                 prob.g_ineq(0.0, xk, z, prob.p_default, g)
                 worst = max(worst, float(g.max()))
             row[f"cg_{variant}_gmax"] = worst
-        ip = IpoptNMPC(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5))
-        res = closed_loop(ip, prob, args.ipopt_duration)
-        ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
-        row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
-        row["ipopt_cpu_us"] = cpu_update_us(ip, res, n=5)
+        if key in args.no_ipopt:
+            row["ipopt_us"] = row["ipopt_cpu_us"] = float("nan")
+        else:
+            ip = IpoptNMPC(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5))
+            res = closed_loop(ip, prob, args.ipopt_duration)
+            ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
+            row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
+            row["ipopt_cpu_us"] = cpu_update_us(ip, res, n=5)
         row["speedup_fd"] = row["ipopt_us"] / row["cg_fd_us"]
         # the kernels' share of a single/fd update: (3 + kmax) F evaluations of N (f + hxhu)
         row["kernel_share_fd"] = 8 * 50 * (row["f_ns"] + row["hxhu_ns"]) * 1e-3 / row["cg_fd_cpu_us"]
@@ -250,13 +261,16 @@ def main(argv=None) -> int:
         "Where the time goes: generated kernels per call (ns, `time.thread_time` over a compiled loop, "
         "median of 7) and their operations (multiplications and divisions / additions and "
         "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
-        "single/fd update = 8 F evaluations x N (f + hxhu) / fd CPU us.",
+        "single/fd update = 8 F evaluations x N (f + hxhu) / fd CPU us. In brackets after the "
+        "counts: the operations of the kernel's derived parameters (parameter-only work, computed "
+        "once when p changes, not per call).",
         "",
         "| system | f ns (ops) | hxhu ns (ops) | f_dir ns (ops) | hxhu_dir ns (ops) | kernels' share of an fd update |",
         "|---|---|---|---|---|---|",
     ]
     for r in rows:
-        cells = [f"{r[k + '_ns']:.0f} ({'/'.join(str(v) for v in r[k + '_ops'])})" for k in KERNELS]
+        cells = [f"{r[k + '_ns']:.0f} ({'/'.join(str(v) for v in r[k + '_ops'])} "
+                 f"[{'/'.join(str(v) for v in r[k + '_pre_ops'])}])" for k in KERNELS]
         lines.append(f"| {names[r['system']]} | " + " | ".join(cells) + f" | {100 * r['kernel_share_fd']:.0f} % |")
     text = "\n".join(lines) + "\n"
     print(text)

@@ -767,6 +767,32 @@ def _address_intrinsic():
 address = _address_intrinsic()
 
 
+class kernel_opt:
+    """Context manager: numba's LLVM optimisation level (``numba.core.config.OPT``, read when
+    numba builds its pass managers) while a kernel's C callback compiles.
+
+    The directional kernels (``f_dir``, ``hxhu_dir``: the exact variant, and the Hessians of
+    the initialisation) hold most of the generated code; at level 1 they compiled ~20 % faster
+    (two-servicer system: all IR kernels 20.2 -> 16.4 s CPU) and ran 0-4 % slower than at 3
+    (two-link servicer, interleaved A/B). ``f`` and ``hxhu`` (every update) keep level 3."""
+
+    def __init__(self, level: int = 3):
+        self.level = int(level)
+
+    def __enter__(self):
+        from numba.core import config
+
+        self.saved = config.OPT
+        config.OPT = type(config.OPT)(self.level)
+        return self
+
+    def __exit__(self, *exc):
+        from numba.core import config
+
+        config.OPT = self.saved
+        return False
+
+
 def external_kernel(symbol: str, cf):
     """Register the compiled C callback ``cf`` (a numba ``cfunc``) under ``symbol`` and return
     the function type that calls it by that name. Callers then link a call, not the kernel's
@@ -1133,9 +1159,10 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
                         f"_{name}_pre, _{name}_derived)")
             body.append("")
             body.append("")
-            body.append(f"@cfunc(types.void({ctys}), cache=True)")
-            body.append(f"def _{name}_c({', '.join(args)}):")
-            body.append(f"    _{name}_ir({', '.join(args)})")
+            body.append(f"with kernel_opt({1 if name.endswith('_dir') else 3}):")
+            body.append(f"    @cfunc(types.void({ctys}), cache=True)")
+            body.append(f"    def _{name}_c({', '.join(args)}):")
+            body.append(f"        _{name}_ir({', '.join(args)})")
             body.append("")
             body.append("")
             body.append(f"_{name}_x = external_kernel(_SYMBOL + {'_' + name!r}, _{name}_c)")
@@ -1184,7 +1211,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     # the residual's pieces, for tests and diagnostics: M (full) and r
     plain("mass_matrix(t, x, p, out)", [(f"out[{i}, {j}]", Mel(i, j)) for i in range(na) for j in range(na)])
     plain("forcing(t, x, u, p, out)", tg("out", r))
-    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel", "",
+    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel, kernel_opt", "",
                         f"NA = {na}",
                         "_SYMBOL = 'spacempc_' + __name__.replace('.', '_')", ""]
     return "\n".join(head + body) + _MATRIX_KERNELS
