@@ -151,3 +151,37 @@ def test_generated_source_is_the_same_in_every_process():
         r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
         outs.add(r.stdout.strip())
     assert len(outs) == 1
+
+
+def test_lifted_parameter_work_reproduces_the_expressions():
+    # parameter-only subtrees, parameter groups of sums and products, terms that differ only in
+    # parameter factors and terms that share one: evaluated through the derived parameters'
+    # lines, the lifted expressions equal the originals
+    P = [se.Symbol(f"p[{i}]") for i in range(4)]
+    x = [se.Symbol(f"x[{i}]") for i in range(3)]
+    exprs = [
+        (P[0] + P[1]) * x[0] + P[2] * P[3] + x[1] * x[2],
+        x[0] * P[0] + x[0] * P[1] - 2 * x[1] * P[2] + x[1] * P[3] * P[0],
+        se.sin(x[2] + P[1]) * (P[0] * P[2] + 1) + se.cos(P[3]) * x[0] ** 2,
+        x[0] * x[1] * P[2] + x[2] * P[2] + 3.0 + P[1] ** 2,
+        (x[0] + P[0]) ** 2 / (P[1] + 2.0) + se.sqrt(P[2] * P[2] + 1.0) * x[1],
+    ]
+    trig = imp._Trig(exprs)
+    lift = imp._Lift(trig)
+    lifted = [lift(trig.sub(e)) for e in exprs]
+    assert lift.derived  # some parameter work was lifted
+    used = {str(v) for e in lifted for v in e.free_symbols}
+    pre, names = lift.lines(trig.closure(used), "")
+    assert not any(n.startswith("x[") for n in names)
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        env = {"_sincos": lambda a: (math.sin(a), math.cos(a)), "math": math, "p": rng.uniform(-2, 2, 4)}
+        for line in pre:  # the derived parameters read only p (no x in env yet)
+            exec(line, env)
+        env["x"] = rng.uniform(-2, 2, 3)
+        for line in trig.lines(used, "", set(names)):
+            exec(line, env)
+        for e, le in zip(exprs, lifted):
+            ref = float(sp.sympify(e).subs({sp.Symbol(f"p[{i}]"): env["p"][i] for i in range(4)} | {
+                sp.Symbol(f"x[{i}]"): env["x"][i] for i in range(3)}).evalf(30))
+            assert eval(imp._pr(le), env) == pytest.approx(ref, rel=1e-12, abs=1e-12)

@@ -703,7 +703,9 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                     else:
                         builder.store(ev(st.value), ptr(tgt))
 
-            if derived:
+            if derived and not pre_idx:  # nothing to compare with: compute them every call
+                run(pre_tree.body)
+            elif derived:
                 i64 = ir.IntType(64)
                 gp = ir.GlobalVariable(mod, ir.ArrayType(f64, len(pre_idx)), mod.get_unique_name(f"_{name}_pkept"))
                 gp.linkage = "internal"
