@@ -69,8 +69,6 @@ class CGMRES(NMPCController):
         self._multiple = settings.shooting == "multiple"
         self._mode = 0 if settings.derivatives == "exact" else 1
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
-        # one compiled entry per family, so each compiles only what it runs
-        self._update_linear = self._core.update_multiple if self._multiple else self._core.update_single_linear
         self._advanced = settings.input_timing == "advanced"
         self._allocate(settings.N, settings.kmax)
 
@@ -85,16 +83,19 @@ class CGMRES(NMPCController):
         self._N, self._kmax = N, kmax
         self.U = np.zeros(n) if U is None else U
         self.dU = np.zeros(n) if dU is None else dU
-        self._allocate_views(N)  # scratch of the single-shooting sweeps
         self.X = np.zeros((N + 1, self.nx))  # multiple shooting: independent states, costates
         self.LMD = np.zeros((N + 1, self.nx))
-        self._V = np.zeros((kmax + 1, nk))
-        self._Hm = np.zeros((kmax + 1, kmax))
-        self._small = np.zeros((4, kmax + 1))
-        self._D = np.zeros((2, N + 1, self.nx))
-        self._W = np.zeros(0)
+        # every scratch array of the compiled update lives in one flat buffer: a call from
+        # Python then unboxes 6-9 arguments instead of 13-16 (numba: ~0.2 us per array)
+        nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
+        cfg = np.array(self._cfg, dtype=float)
+        core = self._core
+        self._S = np.zeros(core.scratch_size(N, kmax, nk, nw))
+        self._S[: cfg.size] = cfg
+        self._S[6:9] = (kmax, nk, nw)
+        (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
+         self._W) = core.scratch(self._S, N)
         if self._variant == "linear":
-            self._W = np.zeros(self._linear.workspace_size(N))
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
                 raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")
@@ -220,12 +221,15 @@ class CGMRES(NMPCController):
     def _warm_up(self, t: float, x: np.ndarray) -> None:
         """Run the compiled update once on copies, so that numba's compilation (or loading from
         the disk cache) happens here and the first real ``update`` is as fast as the others."""
-        U, dU, X, LMD = self.U.copy(), self.dU.copy(), self.X.copy(), self.LMD.copy()
+        self._step(t, x, self.U.copy(), self.dU.copy(), self.X.copy(), self.LMD.copy())
+
+    def _step(self, t, x, U, dU, X, LMD):
+        """One compiled update of ``U``, ``dU`` (and ``X``, ``LMD`` in multiple shooting)."""
+        if self._multiple:
+            return self._core.step_multiple(t, x, U, dU, self.p, self._S, X, LMD, self._mode)
         if self._variant == "fd":
-            self._core.update(t, x, U, dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs)
-        else:
-            self._update_linear(t, x, U, dU, self._D, self.p, self._cfg, self._W, self._V, self._Hm, self._vecs,
-                                self._small, self._xs, X, LMD, self._mode)
+            return self._core.step_fd(t, x, U, dU, self.p, self._S)
+        return self._core.step_single_exact(t, x, U, dU, self.p, self._S)
 
     def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
@@ -339,16 +343,7 @@ class CGMRES(NMPCController):
         if x.shape != (self.nx,):
             self._check_x(x)
         u = None if self._advanced else self.U[: self.nu].copy()  # u_0 of U(t), before the advance
-        if self._variant == "fd":
-            res, k, umax, lmax, cmin, cfrac = self._core.update(
-                float(t), x, self.U, self.dU, self.p, self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs
-            )
-        else:
-            X, LMD = (self.X, self.LMD) if self._multiple else (self._X, self._LMD)
-            res, k, umax, lmax, cmin, cfrac = self._update_linear(
-                float(t), x, self.U, self.dU, self._D, self.p, self._cfg, self._W, self._V, self._Hm, self._vecs,
-                self._small, self._xs, X, LMD, self._mode,
-            )
+        res, k, umax, lmax, cmin, cfrac = self._step(float(t), x, self.U, self.dU, self.X, self.LMD)
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
         if self._advanced:

@@ -14,9 +14,10 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
-from .linear import apply_pinv, base_values, carve, condensation, sweep
+from .linear import HW_STAGE_ONLY, apply_pinv, base_values, carve, condensation, sweep, sweep_condensed, sweep_single_exact
 from .problem import NU, NUC, NV, NX, f, hvv
 from .shooting import F, F_store
+from .views import row, seg
 
 
 @njit(cache=True)
@@ -70,7 +71,7 @@ def dummy_curvature(t, T, U, X, LMD, p, out):
     if NV == 0:
         return m, 0.0
     for i in range(N):
-        hvv(t + i * dtau, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, out)
+        hvv(t + i * dtau, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, out)
         neg = False
         for a in range(NV):
             if out[a] < m or not math.isfinite(out[a]):
@@ -88,6 +89,48 @@ def norm(a):
     for i in range(a.shape[0]):
         s += a[i] * a[i]
     return math.sqrt(s)
+
+
+HEAD = 9  # scratch header: cfg (6 entries), kmax, GMRES dimension, workspace length
+
+
+@njit(cache=True)
+def scratch_size(N, kmax, nk, nw):
+    """Length of the flat scratch buffer of a controller (see :func:`scratch`): grid ``N``,
+    GMRES size ``kmax`` and dimension ``nk``, linear-sweep workspace length ``nw``."""
+    return HEAD + 4 * (N + 1) * NX + (kmax + 1) * nk + (kmax + 1) * kmax + 5 * N * NUC + 4 * (kmax + 1) + 3 * NX + nw
+
+
+@njit(cache=True)
+def scratch(S, N):
+    """Views of the flat scratch buffer ``S`` of a controller with grid ``N``:
+    ``(cfg, X, LMD, V, Hm, vecs, small, xs, D, W)`` (shapes in the module docstring; ``D``
+    ``(2, N+1, NX)``, ``W`` the linear-sweep workspace). One buffer instead of ten arrays keeps
+    the compiled entries' argument lists short: numba unboxes every array argument of a call
+    from Python (~0.2 us each)."""
+    kmax = int(S[6])
+    nk = int(S[7])
+    nw = int(S[8])
+    cfg = S[0:6]
+    o = HEAD
+    X = S[o:o + (N + 1) * NX].reshape((N + 1, NX))
+    o += (N + 1) * NX
+    LMD = S[o:o + (N + 1) * NX].reshape((N + 1, NX))
+    o += (N + 1) * NX
+    V = S[o:o + (kmax + 1) * nk].reshape((kmax + 1, nk))
+    o += (kmax + 1) * nk
+    Hm = S[o:o + (kmax + 1) * kmax].reshape((kmax + 1, kmax))
+    o += (kmax + 1) * kmax
+    vecs = S[o:o + 5 * N * NUC].reshape((5, N * NUC))
+    o += 5 * N * NUC
+    small = S[o:o + 4 * (kmax + 1)].reshape((4, kmax + 1))
+    o += 4 * (kmax + 1)
+    xs = S[o:o + 3 * NX].reshape((3, NX))
+    o += 3 * NX
+    D = S[o:o + 2 * (N + 1) * NX].reshape((2, N + 1, NX))
+    o += 2 * (N + 1) * NX
+    W = S[o:o + nw]
+    return cfg, X, LMD, V, Hm, vecs, small, xs, D, W
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -200,12 +243,43 @@ def residual(t, x, U, p, cfg, X, LMD, vecs, xs):
     return norm(vecs[0])
 
 
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def condensed_sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, h, D, out):
+    """One condensed sweep (multiple shooting): the lean :func:`linear.sweep_condensed` where
+    ``H_w`` depends on the stage only (``HW_STAGE_ONLY``, a compile-time constant), else the
+    general :func:`linear.sweep`."""
+    if HW_STAGE_ONLY:
+        sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, D[0], D[1], out, mode == 0)
+    else:
+        sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], out)
+
+
 @njit(cache=True, fastmath=FASTMATH)
-def krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, condense, h, D, tol):
-    """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v = sweep(v)`` (the
-    linearised conditions without forcing). With ``condense`` (multiple shooting) GMRES is
-    right-preconditioned by the stages' condensed Hessians: ``A P^-1 y = r``, ``delta = P^-1 y``.
-    Returns the Krylov vectors used."""
+def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, tol):
+    """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
+    single-shooting sweep without forcing (:func:`linear.sweep_single_exact`). Returns the
+    Krylov vectors used."""
+    kmax = V.shape[0] - 1
+    w = vecs[4]
+    beta = gmres_start(r, V, small[2])
+    if beta == 0.0:
+        return 0
+    m = 0
+    for k in range(kmax):
+        sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], w)
+        m = k + 1
+        if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
+            break
+    gmres_combine(V, Hm, small[2], m, small[3], du)
+    return m
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def krylov_condensed(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, h, D, tol):
+    """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the condensed
+    sweep without forcing (multiple shooting, inputs ``u`` only), right-preconditioned by the
+    stages' condensed Hessians: ``A P^-1 y = r``, ``delta = P^-1 y``. Returns the Krylov vectors
+    used."""
     nk = r.shape[0]
     kmax = V.shape[0] - 1
     pv = vecs[0][:nk]
@@ -215,31 +289,25 @@ def krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LM
         return 0
     m = 0
     for k in range(kmax):
-        if condense:
-            apply_pinv(ws, V[k], pv)
-            sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, D[0], D[1], w)
-        else:
-            sweep(V[k], zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, condense, h, D[0], D[1], w)
+        apply_pinv(ws, V[k], pv)
+        condensed_sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, h, D, w)
         m = k + 1
         if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
             break
-    if condense:
-        for i in range(nk):
-            w[i] = 0.0
-        gmres_combine(V, Hm, small[2], m, small[3], w)
-        apply_pinv(ws, w, pv)
-        for i in range(nk):
-            du[i] += pv[i]
-    else:
-        gmres_combine(V, Hm, small[2], m, small[3], du)
+    for i in range(nk):
+        w[i] = 0.0
+    gmres_combine(V, Hm, small[2], m, small[3], w)
+    apply_pinv(ws, w, pv)
+    for i in range(nk):
+        du[i] += pv[i]
     return m
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def update_single_linear(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode):
-    """Single shooting, continuation linearised by :func:`linear.sweep` (``mode`` 0: exact
-    directional derivatives, 1: finite differences): GMRES over every stage row ``(u, v, mu)``,
-    warm-started at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
+def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD):
+    """Single shooting with exact directional derivatives: the continuation linearised by
+    :func:`linear.sweep_single_exact`, GMRES over every stage row ``(u, v, mu)``, warm-started
+    at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
 
     Returns ``(||H_z||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t,
     fraction of stages at a maximum in a dummy)``; a non-finite ``x`` returns NaNs with ``-1``
@@ -247,7 +315,7 @@ def update_single_linear(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, L
     """
     if not all_finite(x):
         return math.nan, -1, math.nan, math.nan, math.nan, math.nan
-    h, zeta, dt = cfg[2], cfg[3], cfg[4]
+    zeta, dt = cfg[3], cfg[4]
     N = U.shape[0] // NUC
     n = N * NUC
     ws, _ = carve(W, N)
@@ -267,10 +335,10 @@ def update_single_linear(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, L
     du, r = vecs[3], vecs[1]
     for i in range(n):
         du[i] = dU[i]
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, False, h, D[0], D[1], r)
+    sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, False, h, D, cfg[5])
+    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
     res2 = 0.0
     for i in range(n):
         res2 += RU[i] * RU[i]
@@ -316,12 +384,12 @@ def update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, m
     for i in range(N):
         for k in range(NU):
             du[i * NU + k] = dU[i * NUC + k]
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], r)
+    condensed_sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, h, D, r)
     for i in range(nk):
         r[i] = -r[i]
-    m = krylov_sweep(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, True, h, D, cfg[5])
+    m = krylov_condensed(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, h, D, cfg[5])
     # the rates of every unknown (w, X, LMD) along the solved input rate
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], w)
+    condensed_sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, h, D, w)
     res2 = 0.0
     for i in range(N):
         for k in range(NUC):
@@ -343,3 +411,25 @@ def sync_trajectories(t, x, U, X, LMD, p, cfg, fbuf, out):
     T = horizon_length(t, cfg[0], cfg[1])
     F(U, x, t, T, p, X, LMD, fbuf, out)
     return norm(out)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def step_fd(t, x, U, dU, p, S):
+    """:func:`update` with its scratch carved from the flat buffer ``S`` (:func:`scratch`)."""
+    cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
+    return update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def step_single_exact(t, x, U, dU, p, S):
+    """:func:`update_single_exact` with its scratch carved from ``S`` (:func:`scratch`)."""
+    cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
+    return update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def step_multiple(t, x, U, dU, p, S, X, LMD, mode):
+    """:func:`update_multiple` with its scratch carved from ``S`` (:func:`scratch`); ``X``,
+    ``LMD`` are the controller's state and costate unknowns."""
+    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
+    return update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode)

@@ -31,9 +31,15 @@ from numba import njit
 
 from spacempc._jit import FASTMATH
 
+from . import problem as _problem
 from .problem import NU, NUC, NW, NX, f, f_dir, hu, huu, hxhu, hxhu_dir, phix, phix_dir
+from .views import row, seg
 
 NWS = max(NW, 1)  # keeps array shapes non-degenerate for problems without dummies/multipliers
+# H_w (dummy/multiplier rows of H_z) depends on the stage and p only: its directional derivative
+# is H_wz dz, from the H_zz blocks of the condensation (no kernel call). Generated for explicit
+# problems; assumed False where a problem module does not say (implicit dynamics).
+HW_STAGE_ONLY = getattr(_problem, "HW_STAGE_ONLY", False)
 
 
 @njit(cache=True)
@@ -154,10 +160,10 @@ def base_values(t, T, U, X, LMD, p, ws, multiple):
     dtau = T / N
     for i in range(N):
         ti = t + i * dtau
-        z = U[i * NUC:(i + 1) * NUC]
-        f(ti, X[i], z, p, FI[i])
-        hxhu(ti, X[i], z, LMD[i + 1], p, HXI[i], RU[i])
-    phix(t + T, X[N], p, PX)
+        z = seg(U, i * NUC, NUC)
+        f(ti, row(X, i), z, p, row(FI, i))
+        hxhu(ti, row(X, i), z, row(LMD, i + 1), p, row(HXI, i), row(RU, i))
+    phix(t + T, row(X, N), p, PX)
     for i in range(N):
         for j in range(NX):
             if multiple:
@@ -177,23 +183,24 @@ def condensation(t, T, U, X, LMD, p, ws, mode, h):
     coupling through the dynamics left out). ``H_zz`` is exact (mode 0) or by differences of
     ``H_z`` (mode 1). Returns ``False`` if some ``H_ww`` is singular."""
     RU, HZZ, WINV, PINV, tz, Hww, S = ws[2], ws[5], ws[6], ws[7], ws[12], ws[14], ws[15]
+    tz0, tz1 = tz[0], tz[1]
     N = RU.shape[0]
     dtau = T / N
     ok = True
     for i in range(N):
         ti = t + i * dtau
-        z = U[i * NUC:(i + 1) * NUC]
+        z = seg(U, i * NUC, NUC)
         H = HZZ[i]
         if mode == 0:
-            huu(ti, X[i], z, LMD[i + 1], p, H)
+            huu(ti, row(X, i), z, row(LMD, i + 1), p, H)
         else:
             for b in range(NUC):
                 for k in range(NUC):
-                    tz[0, k] = z[k]
-                tz[0, b] += h
-                hu(ti, X[i], tz[0], LMD[i + 1], p, tz[1])
+                    tz0[k] = z[k]
+                tz0[b] += h
+                hu(ti, row(X, i), tz0, row(LMD, i + 1), p, tz1)
                 for a in range(NUC):
-                    H[a, b] = (tz[1, a] - RU[i, a]) / h
+                    H[a, b] = (tz1[a] - RU[i, a]) / h
         if NW > 0:
             for a in range(NW):
                 for b in range(NW):
@@ -248,21 +255,21 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     for i in range(N):
         ti = t + i * dtau
         tdot = s * (1.0 + i * Tdot / N)
-        z = U[i * NUC:(i + 1) * NUC]
+        z = seg(U, i * NUC, NUC)
         if condense:
             for k in range(NUC):
                 dZ[i, k] = dz[i * NU + k] if k < NU else 0.0
             if NW > 0:
                 # w rows: H_ww dw = -(cu zeta RU_w + d(H_w) along (tdot, dX_i, (du_i, 0)))
                 if mode == 0:
-                    hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], zx, tx2, tz1)
+                    hxhu_dir(ti, row(X, i), z, row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i), zx, tx2, tz1)
                 else:
-                    e = fd_step(h, dX[i], dZ[i], zx, zx, tdot)
+                    e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
                     for j in range(NX):
                         tx0[j] = X[i, j] + e * dX[i, j]
                     for k in range(NUC):
                         tz0[k] = z[k] + e * dZ[i, k]
-                    hu(ti + e * tdot, tx0, tz0, LMD[i + 1], p, tz1)
+                    hu(ti + e * tdot, tx0, tz0, row(LMD, i + 1), p, tz1)
                     inv_e = 1.0 / e
                     for k in range(NUC):
                         tz1[k] = (tz1[k] - RU[i, k]) * inv_e
@@ -277,9 +284,9 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
             for k in range(NUC):
                 dZ[i, k] = dz[i * NUC + k]
         if mode == 0:
-            f_dir(ti, X[i], z, p, tdot, dX[i], dZ[i], tx1)
+            f_dir(ti, row(X, i), z, p, tdot, row(dX, i), row(dZ, i), tx1)
         else:
-            e = fd_step(h, dX[i], dZ[i], zx, zx, tdot)
+            e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
             for k in range(NUC):
@@ -293,9 +300,9 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     # ---------------------------------------------------------------- backward
     tdotN = s * (1.0 + Tdot)
     if mode == 0:
-        phix_dir(t + T, X[N], p, tdotN, dX[N], tx1)
+        phix_dir(t + T, row(X, N), p, tdotN, row(dX, N), tx1)
     else:
-        e = fd_step(h, dX[N], zx, zx, zx, tdotN)
+        e = fd_step(h, row(dX, N), zx, zx, zx, tdotN)
         for j in range(NX):
             tx0[j] = X[N, j] + e * dX[N, j]
         phix(t + T + e * tdotN, tx0, p, tx1)
@@ -308,11 +315,11 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     for i in range(N - 1, -1, -1):
         ti = t + i * dtau
         tdot = s * (1.0 + i * Tdot / N)
-        z = U[i * NUC:(i + 1) * NUC]
+        z = seg(U, i * NUC, NUC)
         if mode == 0:
-            hxhu_dir(ti, X[i], z, LMD[i + 1], p, tdot, dX[i], dZ[i], dL[i + 1], tx2, tz1)
+            hxhu_dir(ti, row(X, i), z, row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i), row(dL, i + 1), tx2, tz1)
         else:
-            e = fd_step(h, dX[i], dZ[i], dL[i + 1], zx, tdot)
+            e = fd_step(h, row(dX, i), row(dZ, i), row(dL, i + 1), zx, tdot)
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
                 tx1[j] = LMD[i + 1, j] + e * dL[i + 1, j]
@@ -328,3 +335,128 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
             out[i * nout + k] = tz1[k] + cu * zeta * RU[i, k]
         for j in range(NX):
             dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j] + cs * zeta * RL[i, j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sweep_single_exact(dz, dx0, s, Tdot, T, cu, zeta, t, U, X, LMD, p, ws, dX, dL, out):
+    """:func:`sweep` for single shooting with exact directional derivatives (``mode`` 0,
+    ``cs`` 0, no condensation), without the branches and copies of the general sweep: one
+    ``f_dir`` and one ``hxhu_dir`` per stage, ``dz`` and ``out`` over all stage rows."""
+    FI, HXI, RU, tx = ws[0], ws[1], ws[2], ws[10]
+    tx1, tx2 = tx[1], tx[2]
+    N = FI.shape[0]
+    dtau = T / N
+    ddtau = s * Tdot / N
+    for j in range(NX):
+        dX[0, j] = dx0[j]
+    for i in range(N):
+        ti = t + i * dtau
+        tdot = s * (1.0 + i * Tdot / N)
+        f_dir(ti, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), seg(dz, i * NUC, NUC), tx1)
+        for j in range(NX):
+            dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j]
+    phix_dir(t + T, row(X, N), p, s * (1.0 + Tdot), row(dX, N), row(dL, N))
+    cz = cu * zeta
+    for i in range(N - 1, -1, -1):
+        ti = t + i * dtau
+        tdot = s * (1.0 + i * Tdot / N)
+        hxhu_dir(ti, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, tdot, row(dX, i),
+                 seg(dz, i * NUC, NUC), row(dL, i + 1), tx2, seg(out, i * NUC, NUC))
+        if cz != 0.0:
+            for k in range(NUC):
+                out[i * NUC + k] += cz * RU[i, k]
+        for j in range(NX):
+            dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j]
+
+
+@njit(cache=True, inline="always")
+def _condense_w(i, dz, cz, ws):
+    """``dZ_i = (du_i, dw_i)`` with ``H_ww dw_i = -(cz RU_w,i + H_wu du_i)``: the ``w`` rows of
+    the linearised conditions when ``H_w`` depends on the stage only (``HW_STAGE_ONLY``)."""
+    RU, HZZ, WINV, dZ, tw = ws[2], ws[5], ws[6], ws[8], ws[13]
+    for k in range(NU):
+        dZ[i, k] = dz[i * NU + k]
+    for a in range(NW):
+        acc = cz * RU[i, NU + a]
+        for b in range(NU):
+            acc += HZZ[i, NU + a, b] * dZ[i, b]
+        tw[a] = -acc
+    for a in range(NW):
+        acc = 0.0
+        for b in range(NW):
+            acc += WINV[i, a, b] * tw[b]
+        dZ[i, NU + a] = acc
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, dX, dL, out, exact):
+    """:func:`sweep` for multiple shooting (``condense``) of a problem whose ``H_w`` depends on
+    the stage only (``HW_STAGE_ONLY``): the ``w`` rows are solved from the condensation's
+    ``H_zz`` blocks, so a stage costs one ``f`` and one ``(H_x, H_z)`` evaluation (or their
+    directional derivatives with ``exact``), like single shooting. ``exact`` must be a
+    compile-time constant of the caller's path (it selects the kernels)."""
+    FI, HXI, RU, RX, RL, dZ, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[8], ws[9]
+    tx, zx, tz = ws[10], ws[11], ws[12]
+    tx0, tx1, tx2, tz0, tz1 = tx[0], tx[1], tx[2], tz[0], tz[1]
+    N = FI.shape[0]
+    dtau = T / N
+    ddtau = s * Tdot / N
+    cz = cu * zeta
+    czs = cs * zeta
+    for j in range(NX):
+        dX[0, j] = dx0[j]
+        zx[j] = 0.0
+    for i in range(N):
+        ti = t + i * dtau
+        tdot = s * (1.0 + i * Tdot / N)
+        _condense_w(i, dz, cz, ws)
+        if exact:
+            f_dir(ti, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), row(dZ, i), tx1)
+        else:
+            e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
+            for j in range(NX):
+                tx0[j] = X[i, j] + e * dX[i, j]
+            for k in range(NUC):
+                tz0[k] = U[i * NUC + k] + e * dZ[i, k]
+            f(ti + e * tdot, tx0, tz0, p, tx1)
+            inv_e = 1.0 / e
+            for j in range(NX):
+                tx1[j] = (tx1[j] - FI[i, j]) * inv_e
+        for j in range(NX):
+            dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j] + czs * RX[i, j]
+    tdotN = s * (1.0 + Tdot)
+    if exact:
+        phix_dir(t + T, row(X, N), p, tdotN, row(dX, N), tx1)
+    else:
+        e = fd_step(h, row(dX, N), zx, zx, zx, tdotN)
+        for j in range(NX):
+            tx0[j] = X[N, j] + e * dX[N, j]
+        phix(t + T + e * tdotN, tx0, p, tx1)
+        inv_e = 1.0 / e
+        for j in range(NX):
+            tx1[j] = (tx1[j] - PX[j]) * inv_e
+    for j in range(NX):
+        dL[N, j] = tx1[j] + czs * RL[N, j]
+    for i in range(N - 1, -1, -1):
+        ti = t + i * dtau
+        tdot = s * (1.0 + i * Tdot / N)
+        if exact:
+            hxhu_dir(ti, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i),
+                     row(dL, i + 1), tx2, tz1)
+        else:
+            e = fd_step(h, row(dX, i), row(dZ, i), row(dL, i + 1), zx, tdot)
+            for j in range(NX):
+                tx0[j] = X[i, j] + e * dX[i, j]
+                tx1[j] = LMD[i + 1, j] + e * dL[i + 1, j]
+            for k in range(NUC):
+                tz0[k] = U[i * NUC + k] + e * dZ[i, k]
+            hxhu(ti + e * tdot, tx0, tz0, tx1, p, tx2, tz1)
+            inv_e = 1.0 / e
+            for j in range(NX):
+                tx2[j] = (tx2[j] - HXI[i, j]) * inv_e
+            for k in range(NU):
+                tz1[k] = (tz1[k] - RU[i, k]) * inv_e
+        for k in range(NU):
+            out[i * NU + k] = tz1[k] + cz * RU[i, k]
+        for j in range(NX):
+            dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j] + czs * RL[i, j]

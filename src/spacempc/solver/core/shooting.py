@@ -9,6 +9,7 @@ from numba import njit
 from spacempc._jit import FASTMATH
 
 from .problem import NUC, NX, f, hxhu, phix
+from .views import row, seg
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -24,13 +25,13 @@ def F(U, x0, t, T, p, X, LMD, fbuf, out):
         X[0, j] = x0[j]
     for i in range(N):
         ti = t + i * dtau
-        f(ti, X[i], U[i * NUC:(i + 1) * NUC], p, fbuf)
+        f(ti, row(X, i), seg(U, i * NUC, NUC), p, fbuf)
         for j in range(NX):
             X[i + 1, j] = X[i, j] + dtau * fbuf[j]
-    phix(t + T, X[N], p, LMD[N])
+    phix(t + T, row(X, N), p, row(LMD, N))
     for i in range(N - 1, -1, -1):
         ti = t + i * dtau
-        hxhu(ti, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, fbuf, out[i * NUC:(i + 1) * NUC])
+        hxhu(ti, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, fbuf, seg(out, i * NUC, NUC))
         for j in range(NX):
             LMD[i, j] = LMD[i + 1, j] + dtau * fbuf[j]
 
@@ -45,12 +46,12 @@ def F_store(U, x0, t, T, p, X, LMD, FI, HXI, out):
         X[0, j] = x0[j]
     for i in range(N):
         ti = t + i * dtau
-        f(ti, X[i], U[i * NUC:(i + 1) * NUC], p, FI[i])
+        f(ti, row(X, i), seg(U, i * NUC, NUC), p, row(FI, i))
         for j in range(NX):
             X[i + 1, j] = X[i, j] + dtau * FI[i, j]
-    phix(t + T, X[N], p, LMD[N])
+    phix(t + T, row(X, N), p, row(LMD, N))
     for i in range(N - 1, -1, -1):
         ti = t + i * dtau
-        hxhu(ti, X[i], U[i * NUC:(i + 1) * NUC], LMD[i + 1], p, HXI[i], out[i * NUC:(i + 1) * NUC])
+        hxhu(ti, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, row(HXI, i), seg(out, i * NUC, NUC))
         for j in range(NX):
             LMD[i, j] = LMD[i + 1, j] + dtau * HXI[i, j]

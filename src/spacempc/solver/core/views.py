@@ -1,0 +1,67 @@
+"""Borrowed array views for the stage loops: no reference counting.
+
+A numba view such as ``X[i]`` or ``U[a:b]`` shares its parent's memory block, so creating it
+increments the block's reference count and dropping it decrements it again. Both are atomic
+operations (``NRT_incref``/``NRT_decref``), and in the stage loops of the sweeps, where the
+kernels of the 1-D models are a handful of flops, they took about a third of the compiled time
+of a multiple-shooting update (profiled with ``perf``).
+
+:func:`seg` and :func:`row` build the same views without a memory block (``meminfo`` is null),
+so numba's reference counting sees nothing to count and skips them (a null check, no atomic).
+They *borrow* the parent's memory: a borrowed view must not outlive its parent, must not be
+returned, stored or passed out of compiled code. Every use here is an argument of a kernel call
+inside the loop that created it, with the parent an argument of the enclosing function, so the
+parent is alive throughout. The views are C-contiguous ``float64`` vectors, which is what the
+generated kernels (explicit and implicit) expect.
+"""
+
+from numba import types
+from numba.core import cgutils
+from numba.core.errors import TypingError
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
+
+_VEC = types.Array(types.float64, 1, "C")
+
+
+def _check(a, ndim, fname):
+    if not (isinstance(a, types.Array) and a.dtype == types.float64 and a.ndim == ndim and a.layout == "C"):
+        raise TypingError(f"{fname}: expected a C-contiguous float64 array of {ndim} dimension(s), got {a}")
+
+
+def _borrowed(context, builder, base, start, length):
+    ptr = cgutils.gep_inbounds(builder, base.data, start)
+    out = make_array(_VEC)(context, builder)
+    itemsize = context.get_constant(types.intp, 8)
+    populate_array(out, data=ptr, shape=[length], strides=[itemsize], itemsize=itemsize, meminfo=None)
+    return out._getvalue()
+
+
+@intrinsic
+def seg(typingctx, a, start, length):
+    """``a[start:start + length]`` of a 1-D C-contiguous float64 array, borrowed (no bounds
+    check, no reference count)."""
+    _check(a, 1, "seg")
+    sig = _VEC(a, types.intp, types.intp)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        return _borrowed(context, builder, base, args[1], args[2])
+
+    return sig, codegen
+
+
+@intrinsic
+def row(typingctx, A, i):
+    """Row ``A[i]`` of a 2-D C-contiguous float64 array, borrowed (no bounds check, no
+    reference count)."""
+    _check(A, 2, "row")
+    sig = _VEC(A, types.intp)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        ncol = builder.extract_value(base.shape, 1)
+        start = builder.mul(args[1], ncol)
+        return _borrowed(context, builder, base, start, ncol)
+
+    return sig, codegen
