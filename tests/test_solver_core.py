@@ -1,0 +1,148 @@
+"""The solver core's fast paths against its general ones: borrowed stage views, the lean
+single-shooting exact sweep, the lean condensed sweep of multiple shooting (``HW_STAGE_ONLY``),
+and the flat scratch buffer of a controller."""
+
+import numpy as np
+import pytest
+from numba import njit
+from numba.core.errors import TypingError
+
+import spacempc as smp
+from spacempc import codegen
+from spacempc.models import rigid_body
+
+
+def _views():
+    # the module is copied into every generated package; any package's copy is the same source
+    return smp.CGMRES(rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings(N=8)).problem.core("views")
+
+
+def test_borrowed_views_read_and_write_their_parent():
+    views = _views()
+    seg, row = views.seg, views.row
+
+    @njit
+    def use(a, A, out):
+        s = seg(a, 2, 3)
+        r = row(A, 1)
+        for k in range(3):
+            out[k] = s[k] + r[k]
+        s[0] = -1.0  # writes go to the parent
+        r[2] = -2.0
+        return s.shape[0], r.shape[0]
+
+    a = np.arange(8.0)
+    A = np.arange(12.0).reshape(3, 4)
+    out = np.zeros(3)
+    expected = a[2:5] + A[1, :3]
+    assert use(a, A, out) == (3, 4)
+    np.testing.assert_array_equal(out, expected)
+    assert a[2] == -1.0 and A[1, 2] == -2.0
+
+
+def test_borrowed_views_reject_other_arrays():
+    views = _views()
+    seg = views.seg
+
+    @njit
+    def bad(a):
+        return seg(a, 0, 2)[0]
+
+    with pytest.raises(TypingError, match="seg: expected a C-contiguous float64 array of 1 dimension"):
+        bad(np.arange(4))  # int64
+    with pytest.raises(TypingError, match="seg: expected a C-contiguous float64 array of 1 dimension"):
+        bad(np.arange(8.0)[::2])  # strided
+
+
+def test_hw_stage_only_flag():
+    """Input boxes only: H_w depends on the stage and p; a state inequality makes it depend on x."""
+    assert "HW_STAGE_ONLY = True" in codegen._derive(rigid_body()).source
+    ocp = smp.OCP("ineq_state")
+    x1, x2 = ocp.states("x1 x2")
+    (u,) = ocp.inputs("u")
+    ocp.dynamics = [x2, u]
+    ocp.stage_cost = x1**2 + x2**2 + u**2
+    ocp.bound_input(u, -1.0, 1.0)
+    ocp.inequality(x2 <= 2.0)
+    assert "HW_STAGE_ONLY = False" in codegen._derive(ocp).source
+
+
+def _base_point(shooting, derivatives):
+    ocp = rigid_body()
+    c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=12, shooting=shooting, derivatives=derivatives))
+    x = np.array([3.0, 0.4])
+    t = 0.7
+    c.init(t, x, solve=False)
+    rng = np.random.default_rng(5)
+    c.U[:] += 0.3 * rng.normal(size=c.U.size)
+    if shooting == "multiple":
+        c.X[:] += 0.05 * rng.normal(size=c.X.shape)
+        c.LMD[:] += 0.05 * rng.normal(size=c.LMD.shape)
+    core, lin = c._core, c._linear
+    T = core.horizon_length(t, c.horizon.T_f, c.horizon.alpha)
+    Tdot = core.horizon_rate(t, c.horizon.T_f, c.horizon.alpha)
+    return c, x, t, T, Tdot, lin, rng
+
+
+def test_lean_single_exact_sweep_equals_the_general_sweep():
+    c, x, t, T, Tdot, lin, rng = _base_point("single", "exact")
+    sh = c.problem.core("shooting")
+    N, n = c.N, c.U.size
+    ws, _ = lin.carve(c._W, N)
+    X, LMD = c._X, c._LMD
+    sh.F_store(c.U, x, t, T, c.p, X, LMD, ws[0], ws[1], ws[2].reshape(n))
+    lin.base_values(t, T, c.U, X, LMD, c.p, ws, False)
+    dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
+    for s, cu in ((1.0, 1.0), (0.0, 0.0)):
+        ref, out = np.zeros(n), np.zeros(n)
+        lin.sweep(dz, dx0, s, Tdot, T, cu, 0.0, 0.8, t, c.U, X, LMD, c.p, ws, 0, False, 1e-6, c._D[0], c._D[1], ref)
+        D_ref = c._D.copy()
+        lin.sweep_single_exact(dz, dx0, s, Tdot, T, cu, 0.8, t, c.U, X, LMD, c.p, ws, c._D[0], c._D[1], out)
+        np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+        np.testing.assert_allclose(c._D, D_ref, rtol=1e-13, atol=1e-13 * np.abs(D_ref).max())
+
+
+@pytest.mark.parametrize("derivatives", ["exact", "fd"])
+def test_lean_condensed_sweep_equals_the_general_one(derivatives):
+    """The w rows from H_zz (HW_STAGE_ONLY) against the general sweep's kernel evaluation per
+    stage, at an inconsistent point (nonzero state and costate residuals)."""
+    c, x, t, T, Tdot, lin, rng = _base_point("multiple", derivatives)
+    mode = 0 if derivatives == "exact" else 1
+    h = 1e-7
+    N, nk = c.N, c.N * c.nu
+    ws, _ = lin.carve(c._W, N)
+    lin.base_values(t, T, c.U, c.X, c.LMD, c.p, ws, True)
+    lin.condensation(t, T, c.U, c.X, c.LMD, c.p, ws, mode, h)
+    dz, dx0 = rng.normal(size=nk), rng.normal(size=c.nx)
+    tol = 1e-12 if mode == 0 else 1e-5
+    for s, cu, cs in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0)):
+        ref, out = np.zeros(nk), np.zeros(nk)
+        lin.sweep(dz, dx0, s, Tdot, T, cu, cs, 0.8, t, c.U, c.X, c.LMD, c.p, ws, mode, True, h, c._D[0], c._D[1], ref)
+        D_ref, Z_ref = c._D.copy(), ws[8].copy()
+        lin.sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, 0.8, t, c.U, c.X, c.LMD, c.p, ws, h, c._D[0], c._D[1], out,
+                            mode == 0)
+        np.testing.assert_allclose(out, ref, rtol=tol, atol=tol * np.abs(ref).max())
+        np.testing.assert_allclose(c._D, D_ref, rtol=tol, atol=tol * np.abs(D_ref).max())
+        np.testing.assert_allclose(ws[8], Z_ref, rtol=tol, atol=tol * np.abs(Z_ref).max())
+
+
+def test_scratch_buffer_layout_and_rebinding():
+    """Every scratch array is a view of one flat buffer; set_grid rebuilds it with the same
+    settings; the public solution arrays stay the controller's own (rebinding them works)."""
+    ocp = rigid_body()
+    c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10, kmax=4, shooting="multiple"))
+    for a in (c._cfg, c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W):
+        assert np.shares_memory(a, c._S)
+    for a in (c.U, c.dU, c.X, c.LMD, c.p):
+        assert not np.shares_memory(a, c._S)
+    assert c._V.shape == (5, 10 * c.nu) and c._D.shape == (2, 11, c.nx)
+    cfg = c._cfg.copy()
+    c.set_grid(N=16, kmax=6)
+    np.testing.assert_array_equal(c._cfg, cfg)
+    assert c._V.shape == (7, 16 * c.nu) and c._S.size == c._core.scratch_size(16, 6, 16 * c.nu, c._W.size)
+    x = np.array([3.0, 0.4])
+    c.init(0.0, x)
+    U = c.U.copy()
+    c.U = U.copy()  # rebinding the solution: the next update reads the new array
+    c.update(0.0, x)
+    assert not np.array_equal(c.U, U)
