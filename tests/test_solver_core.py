@@ -146,3 +146,33 @@ def test_scratch_buffer_layout_and_rebinding():
     c.U = U.copy()  # rebinding the solution: the next update reads the new array
     c.update(0.0, x)
     assert not np.array_equal(c.U, U)
+
+
+@pytest.mark.parametrize("residual_limit", [1e9, 1e-12])
+def test_supervisor_reads_plain_stats_like_any_stats(residual_limit):
+    """The supervisor's attribute fast path for UpdateStats and its general reading of any
+    controller's stats decide alike (healthy updates, and a residual beyond the limit)."""
+    from spacempc.solver.base import UpdateStats
+    from spacempc.solver.supervisor import Supervisor
+
+    class Generic(UpdateStats):
+        pass
+
+    ocp = rigid_body()
+    sups = []
+    for generic in (False, True):
+        c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10))
+        sup = Supervisor(c, residual_limit=residual_limit, reinit=False)
+        sup.init(0.0, [3.0, 0.4])
+        if generic:
+            c.stats = Generic()
+        sups.append(sup)
+    x = np.array([3.0, 0.4])
+    for k in range(20):
+        us = [sup.update(0.01 * k, x) for sup in sups]
+        np.testing.assert_array_equal(us[0], us[1])
+        a, b = sups[0].stats, sups[1].stats
+        assert (a.status, a.reason, a.residual, a.iterations) == (b.status, b.reason, b.residual, b.iterations) \
+            or (a.status == b.status == "failed" and a.reason == b.reason)
+        x = x + 0.01 * np.array([x[1], us[0].sum() / 90.0])
+    assert sups[0].stats.status == ("ok" if residual_limit > 1 else "failed")

@@ -49,6 +49,8 @@ import numpy as np
 
 from spacempc.protocols import Controller, Predicting, require
 
+from .base import UpdateStats
+
 __all__ = ["Supervisor", "SupervisorStats", "POLICIES", "STATUSES"]
 
 #: Fallback policies.
@@ -211,6 +213,7 @@ class Supervisor:
         self._init_takes_solve = isinstance(controller, Predicting)  # NMPC: init(t, x, solve=...)
         self.stats = SupervisorStats()
         self.events: list[tuple[float, str, str]] = []
+        self._nx, self._nu = self.nx, self.nu  # read once: every update checks shapes against them
         self._last_good = np.zeros(self.nu)
         self._n_fail_run = 0
         self._need_reinit = False
@@ -256,8 +259,8 @@ class Supervisor:
         """
         tic = time.perf_counter()
         x = np.asarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise ValueError(f"x: expected a state of shape ({self.nx},), got {x.shape}")
+        if x.shape != (self._nx,):
+            raise ValueError(f"x: expected a state of shape ({self._nx},), got {x.shape}")
         st = self.stats
         st.reinitialised = False
         t = float(t)
@@ -302,16 +305,25 @@ class Supervisor:
         except Exception as e:  # any controller: a raising update is a failed update
             return None, f"update raised {type(e).__name__}: {e}"
         inner = getattr(ctrl, "stats", None)
-        res = float(self._stat(inner, "residual", float("nan")))
+        plain = type(inner) is UpdateStats  # the library's controllers: plain attribute reads
+        if plain:
+            vals = (inner.residual, inner.iterations, inner.solution_max, inner.costate_max)
+            if None in vals:
+                vals = (float("nan") if vals[0] is None else vals[0], -1 if vals[1] is None else vals[1],
+                        float("nan") if vals[2] is None else vals[2], float("nan") if vals[3] is None else vals[3])
+        else:
+            vals = (self._stat(inner, "residual", float("nan")), self._stat(inner, "iterations", -1),
+                    self._stat(inner, "solution_max", float("nan")), self._stat(inner, "costate_max", float("nan")))
+        res = float(vals[0])
         st.residual = res
-        st.iterations = int(self._stat(inner, "iterations", -1))
+        st.iterations = int(vals[1])
         lim = self.value_limit
-        if u.shape != (self.nu,):
-            return None, f"update returned shape {u.shape}, expected ({self.nu},)"
+        if u.shape != (self._nu,):
+            return None, f"update returned shape {u.shape}, expected ({self._nu},)"
         if not _within(u, lim):
             return None, f"input u = {u.tolist()} is non-finite or beyond value_limit {lim:g}"
-        umax = float(self._stat(inner, "solution_max", float("nan")))
-        lmax = float(self._stat(inner, "costate_max", float("nan")))
+        umax = float(vals[2])
+        lmax = float(vals[3])
         if not math.isnan(umax) and not math.isnan(lmax):
             # the controller reports its own max |U| and max |lambda| (CGMRES does, computed in
             # its compiled update): no need to scan the solution or recompute the costates here
@@ -330,20 +342,22 @@ class Supervisor:
                 return None, "solution U is non-finite"
             if U.size and np.max(np.abs(U)) > lim:
                 return None, f"solution U exploded: max |U| = {np.max(np.abs(U)):.3g} > value_limit {lim:g}"
-        if self._has_stat(inner, "residual"):
+        if plain or self._has_stat(inner, "residual"):
             if not math.isfinite(res):
                 return None, f"residual ||F|| is {res}"
             if res > self.residual_limit:
                 return None, f"residual ||F|| = {res:.3g} > residual_limit {self.residual_limit:g}"
         if self.check_curvature:
-            frac = float(self._stat(inner, "dummy_maxima_fraction", float("nan")))
+            frac = inner.dummy_maxima_fraction if plain else None
+            frac = float(self._stat(inner, "dummy_maxima_fraction", float("nan")) if frac is None else frac)
             self._neg_curvature_run = self._neg_curvature_run + 1 if frac >= self.curvature_fraction else 0
             if self._neg_curvature_run >= self.curvature_patience:
                 self._neg_curvature_run = 0
                 cmin = float(self._stat(inner, "dummy_curvature_min", float("nan")))
                 return None, (f"spurious stationary point: {frac:.0%} of the horizon has sat at a maximum in a "
                               f"dummy input for {self.curvature_patience} updates (min d2H/dv2 = {cmin:.3g})")
-        if str(self._stat(inner, "status", "ok")) == "failed":
+        status = inner.status if plain else None
+        if str(self._stat(inner, "status", "ok") if status is None else status) == "failed":
             return None, "the controller reported status 'failed'"
         if self.check_costates and not fast and isinstance(ctrl, Predicting):
             try:
