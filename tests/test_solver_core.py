@@ -126,6 +126,17 @@ def test_lean_condensed_sweep_equals_the_general_one(derivatives):
         np.testing.assert_allclose(ws[8], Z_ref, rtol=tol, atol=tol * np.abs(Z_ref).max())
 
 
+def _carved_sums(core):
+    scratch = core.scratch
+
+    @njit
+    def probe(S, N):
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, N)
+        return (cfg.sum(), X.sum(), LMD.sum(), V.sum(), Hm.sum(), vecs.sum(), small.sum(), xs.sum(), D.sum(), W.sum())
+
+    return probe
+
+
 def test_scratch_buffer_layout_and_rebinding():
     """Every scratch array is a view of one flat buffer; set_grid rebuilds it with the same
     settings; the public solution arrays stay the controller's own (rebinding them works)."""
@@ -139,7 +150,14 @@ def test_scratch_buffer_layout_and_rebinding():
     cfg = c._cfg.copy()
     c.set_grid(N=16, kmax=6)
     np.testing.assert_array_equal(c._cfg, cfg)
-    assert c._V.shape == (7, 16 * c.nu) and c._S.size == c._core.scratch_size(16, 6, 16 * c.nu, c._W.size)
+    assert c._V.shape == (7, 16 * c.nu) and c._W.size == c._linear.workspace_size(16)
+    # the compiled carving reads the same layout: fill every view with its index, read back
+    for k, a in enumerate((c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W)):
+        a[...] = k + 1.0
+    sums = _carved_sums(c._core)(c._S, 16)
+    expected = [float(c._cfg.sum())] + [float((k + 1) * a.size) for k, a in enumerate(
+        (c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W))]
+    assert list(sums) == expected
     x = np.array([3.0, 0.4])
     c.init(0.0, x)
     U = c.U.copy()

@@ -14,6 +14,26 @@ from .init import zero_horizon_newton
 __all__ = ["CGMRES", "UpdateStats"]
 
 
+SCRATCH_HEAD = 9  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, GMRES dimension, workspace length
+
+
+def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int):
+    """The flat scratch buffer of a controller and its numpy views, in the layout that the
+    compiled entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), ``X``, ``LMD``
+    ``(N+1, nx)``, ``V`` ``(kmax+1, nk)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
+    ``small`` ``(4, kmax+1)``, ``xs`` ``(3, nx)``, ``D`` ``(2, N+1, nx)``, ``W`` ``(nw,)``."""
+    shapes = [(N + 1, nx), (N + 1, nx), (kmax + 1, nk), (kmax + 1, kmax), (5, N * nuc), (4, kmax + 1), (3, nx),
+              (2, N + 1, nx), (nw,)]
+    S = np.zeros(SCRATCH_HEAD + sum(int(np.prod(sh)) for sh in shapes))
+    S[6:9] = (kmax, nk, nw)
+    views, o = [S[0:6]], SCRATCH_HEAD
+    for sh in shapes:
+        n = int(np.prod(sh))
+        views.append(S[o:o + n].reshape(sh))
+        o += n
+    return S, views
+
+
 class CGMRES(NMPCController):
     """Continuation/GMRES NMPC (Ohtsuka 2004), single or multiple shooting, FD or exact.
 
@@ -89,12 +109,10 @@ class CGMRES(NMPCController):
         # Python then unboxes 6-9 arguments instead of 13-16 (numba: ~0.2 us per array)
         nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
         cfg = np.array(self._cfg, dtype=float)
-        core = self._core
-        self._S = np.zeros(core.scratch_size(N, kmax, nk, nw))
+        self._S, views = scratch_views(N, kmax, nk, nw, self.nx, self.nuc)
         self._S[: cfg.size] = cfg
-        self._S[6:9] = (kmax, nk, nw)
         (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
-         self._W) = core.scratch(self._S, N)
+         self._W) = views
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace

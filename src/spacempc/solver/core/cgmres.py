@@ -17,7 +17,7 @@ from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 from .linear import HW_STAGE_ONLY, apply_pinv, base_values, carve, condensation, sweep, sweep_condensed, sweep_single_exact
 from .problem import NU, NUC, NV, NX, f, hvv
 from .shooting import F, F_store
-from .views import row, seg
+from .views import cube, mat, row, seg
 
 
 @njit(cache=True)
@@ -94,42 +94,37 @@ def norm(a):
 HEAD = 9  # scratch header: cfg (6 entries), kmax, GMRES dimension, workspace length
 
 
-@njit(cache=True)
-def scratch_size(N, kmax, nk, nw):
-    """Length of the flat scratch buffer of a controller (see :func:`scratch`): grid ``N``,
-    GMRES size ``kmax`` and dimension ``nk``, linear-sweep workspace length ``nw``."""
-    return HEAD + 4 * (N + 1) * NX + (kmax + 1) * nk + (kmax + 1) * kmax + 5 * N * NUC + 4 * (kmax + 1) + 3 * NX + nw
-
-
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def scratch(S, N):
     """Views of the flat scratch buffer ``S`` of a controller with grid ``N``:
     ``(cfg, X, LMD, V, Hm, vecs, small, xs, D, W)`` (shapes in the module docstring; ``D``
     ``(2, N+1, NX)``, ``W`` the linear-sweep workspace). One buffer instead of ten arrays keeps
     the compiled entries' argument lists short: numba unboxes every array argument of a call
-    from Python (~0.2 us each)."""
+    from Python (~0.2 us each). The views are borrowed (:mod:`views`): they live only inside the
+    compiled update that carved them, and ``S`` is its argument. The Python side holds numpy
+    views of the same layout (:func:`spacempc.solver.cgmres.scratch_views`)."""
     kmax = int(S[6])
     nk = int(S[7])
     nw = int(S[8])
-    cfg = S[0:6]
+    cfg = seg(S, 0, 6)
     o = HEAD
-    X = S[o:o + (N + 1) * NX].reshape((N + 1, NX))
+    X = mat(S, o, N + 1, NX)
     o += (N + 1) * NX
-    LMD = S[o:o + (N + 1) * NX].reshape((N + 1, NX))
+    LMD = mat(S, o, N + 1, NX)
     o += (N + 1) * NX
-    V = S[o:o + (kmax + 1) * nk].reshape((kmax + 1, nk))
+    V = mat(S, o, kmax + 1, nk)
     o += (kmax + 1) * nk
-    Hm = S[o:o + (kmax + 1) * kmax].reshape((kmax + 1, kmax))
+    Hm = mat(S, o, kmax + 1, kmax)
     o += (kmax + 1) * kmax
-    vecs = S[o:o + 5 * N * NUC].reshape((5, N * NUC))
+    vecs = mat(S, o, 5, N * NUC)
     o += 5 * N * NUC
-    small = S[o:o + 4 * (kmax + 1)].reshape((4, kmax + 1))
+    small = mat(S, o, 4, kmax + 1)
     o += 4 * (kmax + 1)
-    xs = S[o:o + 3 * NX].reshape((3, NX))
+    xs = mat(S, o, 3, NX)
     o += 3 * NX
-    D = S[o:o + 2 * (N + 1) * NX].reshape((2, N + 1, NX))
+    D = cube(S, o, 2, N + 1, NX)
     o += 2 * (N + 1) * NX
-    W = S[o:o + nw]
+    W = seg(S, o, nw)
     return cfg, X, LMD, V, Hm, vecs, small, xs, D, W
 
 

@@ -22,6 +22,8 @@ from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
 _VEC = types.Array(types.float64, 1, "C")
+_MAT = types.Array(types.float64, 2, "C")
+_CUBE = types.Array(types.float64, 3, "C")
 
 
 def _check(a, ndim, fname):
@@ -30,10 +32,18 @@ def _check(a, ndim, fname):
 
 
 def _borrowed(context, builder, base, start, length):
+    return _borrowed_nd(context, builder, base, start, [length])
+
+
+def _borrowed_nd(context, builder, base, start, shape):
+    """A C-contiguous view of ``shape`` from entry ``start`` of ``base``, without a memory block."""
     ptr = cgutils.gep_inbounds(builder, base.data, start)
-    out = make_array(_VEC)(context, builder)
+    out = make_array({1: _VEC, 2: _MAT, 3: _CUBE}[len(shape)])(context, builder)
     itemsize = context.get_constant(types.intp, 8)
-    populate_array(out, data=ptr, shape=[length], strides=[itemsize], itemsize=itemsize, meminfo=None)
+    strides = [itemsize]
+    for n in reversed(shape[1:]):
+        strides.insert(0, builder.mul(strides[0], n))
+    populate_array(out, data=ptr, shape=shape, strides=strides, itemsize=itemsize, meminfo=None)
     return out._getvalue()
 
 
@@ -63,5 +73,32 @@ def row(typingctx, A, i):
         ncol = builder.extract_value(base.shape, 1)
         start = builder.mul(args[1], ncol)
         return _borrowed(context, builder, base, start, ncol)
+
+    return sig, codegen
+
+
+@intrinsic
+def mat(typingctx, a, start, rows, cols):
+    """``a[start:start + rows * cols].reshape((rows, cols))`` of a 1-D C-contiguous float64
+    array, borrowed (no bounds check, no reference count, no reshape to type)."""
+    _check(a, 1, "mat")
+    sig = _MAT(a, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        return _borrowed_nd(context, builder, base, args[1], [args[2], args[3]])
+
+    return sig, codegen
+
+
+@intrinsic
+def cube(typingctx, a, start, n0, n1, n2):
+    """``a[start:start + n0 * n1 * n2].reshape((n0, n1, n2))``, borrowed like :func:`mat`."""
+    _check(a, 1, "cube")
+    sig = _CUBE(a, types.intp, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        return _borrowed_nd(context, builder, base, args[1], [args[2], args[3], args[4]])
 
     return sig, codegen
