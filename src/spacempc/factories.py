@@ -65,29 +65,15 @@ class Built:
             result.input_names = list(spec.input_names)
         if every == 1:
             result.meta.update(monitored(self.ocp, result))
-        chk = self.prediction_check()
-        if chk is not None:
-            result.meta["prediction_euler_growth"] = chk.growth
-            if not chk.ok:
-                result.meta["prediction_dtau_limit_s"] = chk.dtau_limit_s
         return result
 
     def prediction_check(self):
         """The horizon's Euler step ``T_f / N`` against the model's modes at ``x0``
-        (:func:`spacempc.solver.discretisation.check_euler_step`), or ``None`` for a controller
-        without a compiled problem and a horizon (a user's own)."""
-        from spacempc.solver.discretisation import check_euler_step
+        (:func:`spacempc.solver.discretisation.check_controller`; :func:`simulate` records it
+        in the metrics), or ``None`` for a controller without a compiled problem and a horizon."""
+        from spacempc.solver.discretisation import check_controller
 
-        ctrl = self.controller
-        for _ in range(4):  # through the supervisor and the signed-input wrapper
-            if all(hasattr(ctrl, a) for a in ("problem", "p", "horizon", "N")):
-                break
-            ctrl = getattr(ctrl, "controller", None) or getattr(ctrl, "inner", None)
-        else:
-            return None
-        if ctrl is None or not all(hasattr(ctrl, a) for a in ("problem", "p", "horizon", "N")):
-            return None
-        return check_euler_step(ctrl.problem, ctrl.horizon.T_f, ctrl.N, self.x0, p=ctrl.p)
+        return check_controller(self.controller, self.x0)
 
 
 def monitored(ocp, result) -> dict:

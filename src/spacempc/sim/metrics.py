@@ -204,9 +204,10 @@ class Metrics(Mapping):
     ``max_constraint_violation`` (largest value of a general inequality ``g > 0`` over the run,
     0 when never violated; any OCP with inequalities), ``max_joint_torque_Nm``,
     ``max_grasp_force_N`` and ``max_grasp_torque_Nm`` (the grasp springs' and dampers' load).
-    Runs built from a scenario add ``prediction_euler_growth`` (how much the horizon's forward
-    Euler step amplifies the worst decaying mode of ``f_x`` at ``x0`` over the final horizon; 1
-    when none grows) and, when it exceeds
+    Closed loops of a spacempc controller (:func:`~spacempc.sim.simulate.simulate`) add
+    ``prediction_euler_growth`` (how much the horizon's forward Euler step amplifies the worst
+    decaying mode of ``f_x`` at ``x0`` over the final horizon; 1 when none grows) and, when it
+    exceeds
     :data:`spacempc.solver.discretisation.GROWTH_LIMIT`, ``prediction_dtau_limit_s`` (the step
     below which those modes decay in the prediction); see
     :func:`spacempc.solver.discretisation.check_euler_step`.

@@ -34,6 +34,21 @@ def _stat(stats, name: str, default):
     return default if v is None else v
 
 
+def _prediction_check(controller, x0, t0: float) -> dict:
+    """``prediction_euler_growth`` (and ``prediction_dtau_limit_s`` when the check fails) for
+    the metrics: the horizon's Euler step against the model's modes at the start
+    (:func:`spacempc.solver.discretisation.check_controller`); empty for a user's controller."""
+    from spacempc.solver.discretisation import check_controller
+
+    chk = check_controller(controller, x0, t0)
+    if chk is None:
+        return {}
+    found = {"prediction_euler_growth": chk.growth}
+    if not chk.ok:
+        found["prediction_dtau_limit_s"] = chk.dtau_limit_s
+    return found
+
+
 def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0, x_target=None,
              meta: dict | None = None, stop_on_failure: bool = True, *, initialise: bool = True,
              z0=None, init_solve: bool | None = None, record_every: int = 1, objective=None,
@@ -147,6 +162,7 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
         raise ValueError(f"x0: expected a state of shape ({nx},), got {x.shape}")
     if not np.all(np.isfinite(x)):
         raise ValueError(f"x0: expected finite values, got {x!r}")
+    x_start = x.copy()
     if plant.nx != nx:
         raise ValueError(f"plant: expected nx = {nx} like the controller, got {plant.nx}")
     nu = int(controller.nu)
@@ -287,11 +303,14 @@ def simulate(controller, plant, actuator, x0, duration_s: float, t0: float = 0.0
                 np.empty(0, dtype=int), np.empty(0), np.empty(0, dtype=object)]
     kx, kumpc, ku, kprof, kres, kits, kupd, ksts = cols
     kt = t0 + dt * np.arange(0, k_done, record_every)
+    found = _prediction_check(controller, x_start, t0)
+    info.update(found)
     if decimate:
         info["record_every"] = record_every
         info["t_final"] = float((t0 + dt * (k_done - 1)) + dt) if k_done else t0
         info["metrics"] = acc.finish(x, completed=completed, kept_residual=kres, kept_update_time_s=kupd,
                                      isp_s=info.get("isp_s")).to_dict()
+        info["metrics"].update(found)
     return Result(t=kt, x=kx, u_mpc=kumpc, u=ku, u_profile=kprof, residual=kres,
                   iterations=kits, update_time_s=kupd, state_names=state_names,
                   input_names=input_names, state_units=state_units, input_units=input_units, dt=dt,

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PredictionCheck", "check_euler_step", "GROWTH_LIMIT"]
+__all__ = ["PredictionCheck", "check_euler_step", "check_controller", "GROWTH_LIMIT"]
 
 #: Largest growth over the horizon, ``max |1 + lambda dtau|^N`` over the decaying modes, that
 #: :func:`check_euler_step` accepts (a decaying mode predicted to grow tenfold is wrong).
@@ -143,3 +143,22 @@ def check_euler_step(problem, T: float, N: int, x, z=None, p=None, t: float = 0.
         dtau_s=dtau, N=N, growth=g, worst_mode_per_s=complex(lam[i]),
         fastest_mode_per_s=complex(lam[int(np.argmax(np.abs(lam)))]),
         dtau_limit_s=float(limits.min()) if limits.size else float("inf"), ok=g <= float(limit))
+
+
+def check_controller(controller, x, t: float = 0.0) -> PredictionCheck | None:
+    """:func:`check_euler_step` for a controller of spacempc (C/GMRES or IPOPT, also inside a
+    :class:`~spacempc.solver.supervisor.Supervisor` or the signed-input wrapper): its problem,
+    parameters, final horizon ``T_f`` and ``N``, at the state ``x``. ``None`` for a controller
+    without these (a user's own), which predicts in its own way."""
+    need = ("problem", "p", "horizon", "N")
+    ctrl = controller
+    for _ in range(4):  # through the supervisor and the signed-input wrapper
+        if ctrl is None or all(hasattr(ctrl, a) for a in need):
+            break
+        ctrl = getattr(ctrl, "controller", None) or getattr(ctrl, "inner", None)
+    if ctrl is None or not all(hasattr(ctrl, a) for a in need):
+        return None
+    T_f = getattr(ctrl.horizon, "T_f", None)
+    if T_f is None or not hasattr(ctrl.problem, "fx"):
+        return None
+    return check_euler_step(ctrl.problem, T_f, ctrl.N, x, p=ctrl.p, t=t)
