@@ -14,8 +14,6 @@ Run: ``python benchmarks/bench_overhead.py --base f21fe2a`` (a few minutes plus 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -23,47 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-VARIANTS = ["single/fd", "single/exact", "multiple/fd", "multiple/exact"]
+from compare_commits import MEDIAN_UPDATE, ROOT, VARIANTS, run_probe
 
-PROBE = r'''
-import json, sys, time
-import numpy as np
-import spacempc as smp
-from spacempc import scenario as sc
-from spacempc.solver.supervisor import Supervisor
+PROBE = MEDIAN_UPDATE + r'''
 name, variants, Ns, n = sys.argv[1], sys.argv[2].split(","), [int(v) for v in sys.argv[3].split(",")], int(sys.argv[4])
-out = {}
-for v in variants:
-    shoot, der = v.split("/")
-    for N in Ns:
-        s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}"])
-        ocp = sc.build_ocp(s)
-        plant = smp.RK4Plant(ocp)
-        for sup in (False, True):
-            ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
-            if sup:
-                ctrl = Supervisor(ctrl)
-            x = np.array(s.task.x0, dtype=float)
-            dt = ctrl.dt
-            ctrl.init(0.0, x)
-            ts = np.empty(n)
-            for k in range(n):
-                t = k * dt
-                tic = time.perf_counter()
-                u = ctrl.update(t, x)
-                ts[k] = time.perf_counter() - tic
-                x = plant.step(t, x, u[None, :], dt)
-            out[f"{v} {'supervised' if sup else 'CGMRES'} {N}"] = float(np.median(ts))
-print(json.dumps(out))
+print(json.dumps({f"{v} {'supervised' if sup else 'CGMRES'} {N}": median_update(name, v, N, n, sup)
+                  for v in variants for N in Ns for sup in (False, True)}))
 '''
 
 
 def _probe(src: Path, cache: Path, name, variants, Ns, n) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(src), SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
-    r = subprocess.run([sys.executable, "-c", PROBE, name, ",".join(variants), ",".join(map(str, Ns)), str(n)],
-                       env=env, capture_output=True, text=True, check=True)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return run_probe(src, cache, PROBE, name, ",".join(variants), ",".join(map(str, Ns)), n)
 
 
 def fit(Ns, ts):

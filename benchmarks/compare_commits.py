@@ -27,40 +27,57 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ["single/fd", "single/exact", "multiple/fd", "multiple/exact"]
 
-PROBE = r'''
+#: Python source each side runs in its own subprocess (with that side's spacempc): the median
+#: wall time of the public ``update(t, x)`` over ``n`` closed-loop samples of one scenario and
+#: variant (ideal actuators, the RK4 plant), optionally through the supervisor. Shared with
+#: bench_overhead.py.
+MEDIAN_UPDATE = r'''
 import json, sys, time
 import numpy as np
 import spacempc as smp
 from spacempc import scenario as sc
+
+
+def median_update(name, variant, N, n, supervised=False):
+    shoot, der = variant.split("/")
+    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}"])
+    ocp = sc.build_ocp(s)
+    ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
+    if supervised:
+        from spacempc.solver.supervisor import Supervisor
+        ctrl = Supervisor(ctrl)
+    plant = smp.RK4Plant(ocp)
+    x = np.array(s.task.x0, dtype=float)
+    dt = ctrl.dt
+    ctrl.init(0.0, x)
+    ts = np.empty(n)
+    for k in range(n):
+        t = k * dt
+        tic = time.perf_counter()
+        u = ctrl.update(t, x)
+        ts[k] = time.perf_counter() - tic
+        x = plant.step(t, x, u[None, :], dt)
+    return float(np.median(ts))
+'''
+
+PROBE = MEDIAN_UPDATE + r'''
 names, variants, n = sys.argv[1].split(","), sys.argv[2].split(","), int(sys.argv[3])
 Ns = [int(v) for v in sys.argv[4].split(",")]
-out = {}
-for name, N, v in ((a, b, c) for a in names for b in Ns for c in variants):
-        shoot, der = v.split("/")
-        s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}"])
-        ocp = sc.build_ocp(s)
-        ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
-        plant = smp.RK4Plant(ocp)
-        x = np.array(s.task.x0, dtype=float)
-        dt = ctrl.dt
-        ctrl.init(0.0, x)
-        ts = np.empty(n)
-        for k in range(n):
-            t = k * dt
-            tic = time.perf_counter()
-            u = ctrl.update(t, x)
-            ts[k] = time.perf_counter() - tic
-            x = plant.step(t, x, u[None, :], dt)
-        out[f"{name} N={N} {v}"] = float(np.median(ts))
-print(json.dumps(out))
+print(json.dumps({f"{name} N={N} {v}": median_update(name, v, N, n) for name in names for N in Ns for v in variants}))
 '''
 
 
-def _probe(src: Path, cache: Path, names, variants, n, Ns) -> dict:
+def run_probe(src: Path, cache: Path, probe: str, *args) -> dict:
+    """Run ``probe`` (Python source printing one JSON object) against the sources ``src`` with
+    the kernel cache ``cache``; its JSON."""
     env = dict(os.environ, PYTHONPATH=str(src), SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
-    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(names), ",".join(variants), str(n), ",".join(map(str, Ns))],
-                       env=env, capture_output=True, text=True, check=True)
+    r = subprocess.run([sys.executable, "-c", probe, *map(str, args)], env=env, capture_output=True, text=True,
+                       check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _probe(src: Path, cache: Path, names, variants, n, Ns) -> dict:
+    return run_probe(src, cache, PROBE, ",".join(names), ",".join(variants), n, ",".join(map(str, Ns)))
 
 
 def main(argv=None) -> int:

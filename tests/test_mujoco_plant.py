@@ -12,7 +12,7 @@ import pytest
 import sympy as sp
 
 import spacempc as smp
-from mb_models import servicer_system
+from mb_models import chain_1d, servicer_system
 from spacempc.multibody import PlanarSystem
 
 mujoco = pytest.importorskip("mujoco")
@@ -42,31 +42,6 @@ def small_system(orbit=True):
     s.thruster(tgt, (0.3, 0.2), 1.0, 5.0)
     s.grasp(arm, (1.0, 0.0), tgt, (-1.0, 0.0), (1e3, 2e3, 1e2), (50.0, 30.0, 5.0), rest_angle_rad=0.4)
     return s
-
-
-def chain_1d():
-    """The paper's chain by the multibody front end (1-D: ``dofs="x"``), as
-    tests/test_multibody_reproduce.py builds it (same OCP, same kernels). Returns the system
-    and its model."""
-    s = PlanarSystem("chain_mb")
-    bodies = [s.free_body(nm, mass_kg=mk, inertia_kgm2=1.0, dofs="x")
-              for nm, mk in (("s1", 90.0), ("tgt", 400.0), ("s3", 90.0))]
-    for a, b in zip(bodies[:-1], bodies[1:]):
-        s.grasp(a, (-1.5, 0.0), b, (0.0, 0.0), stiffness=(10.0, 0.0, 0.0), damping=(1000.0, 0.0, 0.0))
-    s.thruster(bodies[0], (0.0, 0.0), 0.0, 50.0)
-    s.thruster(bodies[2], (0.0, 0.0), math.pi, 50.0)
-    m = s.build()
-    ocp = m.ocp
-    perm = [0, 2, 4, 1, 3, 5]
-    Q = np.array([4e3, 1e5, 4e3, 1e5, 4e3, 1e5])[perm]
-    xt = np.array([26.5, 0.0, 25.0, 0.0, 23.5, 0.0])[perm]
-    pos = m.q
-    w = ocp.param("w_gap", 200.0, units="1/m^2")
-    gap = ocp.param("gap", 1.5, units="m")
-    extra = sum(w * (pos[i] - pos[i + 1] - gap) ** 2 for i in range(2))
-    m.tracking_cost(x_target=list(xt), Q=list(Q), R=[1.0, 1.0], g1=10.0, extra=extra)
-    attach(ocp, s)
-    return s, m
 
 
 def _built(system):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 import spacempc as smp
+from mb_models import CHAIN_PERM, chain_1d
 from spacempc.models import flexible_chain, rigid_body
 from spacempc.multibody import PlanarSystem
 from spacempc.sim.actuators import Ideal
@@ -56,25 +57,9 @@ def test_rigid_body_reproduced():
 
 def test_flexible_chain_reproduced():
     ref = flexible_chain()
-    s = PlanarSystem("chain_mb")
-    bodies = [s.free_body(nm, mass_kg=mk, inertia_kgm2=1.0, dofs="x")
-              for nm, mk in (("s1", 90.0), ("tgt", 400.0), ("s3", 90.0))]
-    for a, b in zip(bodies[:-1], bodies[1:]):
-        # spring k (pos_b - pos_a + l) + c (vel_b - vel_a) on a: grasp offset -l on a
-        s.grasp(a, (-1.5, 0.0), b, (0.0, 0.0), stiffness=(10.0, 0.0, 0.0), damping=(1000.0, 0.0, 0.0))
-    s.thruster(bodies[0], (0.0, 0.0), 0.0, 50.0)
-    s.thruster(bodies[2], (0.0, 0.0), math.pi, 50.0)
-    m = s.build()
+    _, m = chain_1d()
     ocp = m.ocp
-    # the chain's cost, in the state order (positions, then velocities)
-    perm = [0, 2, 4, 1, 3, 5]
-    Q = np.array([4e3, 1e5, 4e3, 1e5, 4e3, 1e5])[perm]
-    xt = np.array([26.5, 0.0, 25.0, 0.0, 23.5, 0.0])[perm]
-    pos = m.q
-    w = ocp.param("w_gap", 200.0, units="1/m^2")
-    gap = ocp.param("gap", 1.5, units="m")
-    extra = sum(w * (pos[i] - pos[i + 1] - gap) ** 2 for i in range(2))
-    m.tracking_cost(x_target=list(xt), Q=list(Q), R=[1.0, 1.0], g1=10.0, extra=extra)
+    perm = CHAIN_PERM
     x0_ref = np.array([1.5, 0.0, 0.0, 0.0, -1.5, 0.0])
     # open loop: the same plant to 1e-9 m under the same (mirrored) thrust history
     pr, pm = smp.compile_ocp(ref), smp.compile_ocp(ocp)
