@@ -158,6 +158,41 @@ def test_ir_kernel_math_calls_match_numba_bit_for_bit():
         np.testing.assert_array_equal(a, b)
 
 
+def test_ir_kernel_piecewise_selects_like_numba():
+    """A two-piece ``Piecewise`` (the relaxed barrier of ``OCP.barrier``), its condition inline
+    or named by common-subexpression elimination, gives numba's bits on both sides of the
+    switch, at the switch and for a NaN operand; the log of a negative margin in the piece not
+    taken is discarded."""
+    from numba import njit
+
+    from spacempc import _implicit as imp
+
+    body = ("c = p[0] < x[0]\n"
+            "out[0] = (-math.log(x[0])) if c else (0.5*((x[0] - 2.0*p[0])/p[0])**2 - 0.5 - math.log(p[0]))\n"
+            "out[1] = (x[0]*x[0]) if (x[0] >= p[0]) else (3.0)\n"
+            "out[2] = (1.0) if (x[0] <= 0.0) else (2.0)\n"
+            "out[3] = (1.0) if (x[0] > 0.0) else (2.0)\n"
+            "out[4] = (x[0]) if c == True else (-x[0])\n")
+    assert imp._ir_supported(body)
+    kern = imp.ir_kernel("pw", ("x", "p", "out"), body, tuple(sorted(FASTMATH)))
+
+    @njit(fastmath=FASTMATH)
+    def via_ir(x, p, out):
+        kern(x, p, out)
+
+    env = {"math": math}
+    exec("def ref(x, p, out):\n" + "".join("    " + ln + "\n" for ln in body.splitlines()), env)
+    ref = njit(fastmath=FASTMATH)(env["ref"])
+    p = np.array([0.1])
+    for z in (-2.0, -1e-300, 0.0, 0.05, 0.1, 0.1 + 1e-17, 0.2, 40.0, float("nan")):
+        a, b = np.empty(5), np.empty(5)
+        via_ir(np.array([z]), p, a)
+        ref(np.array([z]), p, b)
+        np.testing.assert_array_equal(a, b)
+        if z < 0.1:
+            assert np.isfinite(a[0])
+
+
 def test_ir_unsupported_statement_names_the_first_one():
     from spacempc import _implicit as imp
 

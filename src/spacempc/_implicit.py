@@ -546,6 +546,27 @@ def _ir_unsupported_statement(body_src: str) -> str | None:
     return None
 
 
+_IR_COMPARE = {"Lt": "<", "LtE": "<=", "Gt": ">", "GtE": ">="}
+
+
+def _ir_comparison(n) -> bool:
+    """Whether ``n`` is one ordered comparison ``a < b`` (``<=``, ``>``, ``>=``)."""
+    import ast
+
+    return (isinstance(n, ast.Compare) and len(n.ops) == 1 and len(n.comparators) == 1
+            and type(n.ops[0]).__name__ in _IR_COMPARE)
+
+
+def _ir_named_condition(n) -> bool:
+    """Whether ``n`` is ``name == True`` (a condition that common-subexpression elimination
+    assigned to ``name``)."""
+    import ast
+
+    return (isinstance(n, ast.Compare) and len(n.ops) == 1 and isinstance(n.ops[0], ast.Eq)
+            and isinstance(n.left, ast.Name) and isinstance(n.comparators[0], ast.Constant)
+            and n.comparators[0].value is True)
+
+
 def _ir_supported(body_src: str) -> bool:
     """Whether :func:`ir_kernel` translates every statement of ``body_src``."""
     import ast
@@ -570,6 +591,13 @@ def _ir_supported(body_src: str) -> bool:
             return isinstance(n.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)) and ok(n.left) and ok(n.right)
         if isinstance(n, ast.UnaryOp):
             return isinstance(n.op, (ast.USub, ast.UAdd)) and ok(n.operand)
+        if _ir_comparison(n):  # a condition of a Piecewise (common subexpressions name them)
+            return ok(n.left) and ok(n.comparators[0])
+        if _ir_named_condition(n):  # ``c == True``: a condition named by CSE, as SymEngine prints it
+            return True
+        if isinstance(n, ast.IfExp):  # a Piecewise of two pieces: a condition, both values
+            return (isinstance(n.test, ast.Name) or _ir_comparison(n.test) or _ir_named_condition(n.test)) \
+                and ok(n.test) and ok(n.body) and ok(n.orelse)
         if isinstance(n, ast.Call):
             f = n.func
             return (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "math"
@@ -597,7 +625,8 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
               pre_src: str = "", derived: tuple = ()):
     """A numba intrinsic ``name(*argnames)`` (returns nothing) executing the straight-line
     Python ``body_src`` (assignments to locals and to array elements with constant indices,
-    ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs/tanh``, ``a, b = _sincos(e)``),
+    ``+ - * /``, constant powers, ``math.sin/cos/sqrt/exp/log/fabs/tanh``, ``a, b = _sincos(e)``,
+    ``a if x < y else b`` with one ordered comparison: a two-piece ``Piecewise``),
     emitted as LLVM IR with the fast-math flags ``fastmath`` (those of :mod:`spacempc._jit`).
 
     ``pre_src`` (the same statements, reading only the parameters ``p``) computes the
@@ -691,6 +720,15 @@ def ir_kernel(name: str, argnames: tuple, body_src: str, fastmath=("contract", "
                     return bop(op, a, b)
                 if isinstance(n, ast.Call):
                     return call(_IR_MATH[n.func.attr], ev(n.args[0]))
+                if _ir_named_condition(n):
+                    return ev(n.left)
+                if isinstance(n, ast.Compare):  # an i1; a NaN operand gives False, as in Python
+                    return builder.fcmp_ordered(_IR_COMPARE[type(n.ops[0]).__name__], ev(n.left),
+                                                ev(n.comparators[0]))
+                if isinstance(n, ast.IfExp):
+                    # both values are computed and one selected (no branch): a NaN or inf in
+                    # the other one (log of a negative margin) is discarded
+                    return builder.select(ev(n.test), ev(n.body), ev(n.orelse))
                 raise NotImplementedError(ast.dump(n))
 
             def horner(z, coefs):

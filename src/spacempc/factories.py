@@ -79,7 +79,8 @@ class Built:
 def monitored(ocp, result) -> dict:
     """What the metrics read from the OCP over a run (every sample, nominal parameters):
     ``max_constraint_violation`` (largest general-inequality value ``g(x, u, p)``, 0 when
-    ``g <= 0`` throughout; in the inequality's own units) when the OCP has inequalities, and the
+    ``g <= 0`` throughout; in the inequality's own units) when the OCP has inequalities (slack
+    form or barriers), and the
     maxima of the model's ``ocp.monitors`` expressions (e.g. ``grasp_force_N``: key
     ``max_grasp_force_N``), plus ``max_joint_torque_Nm`` over the inputs named ``tau_joint*``."""
     import numpy as np
@@ -92,7 +93,7 @@ def monitored(ocp, result) -> dict:
     xs = [result.x[:, i] for i in range(result.nx)]
     us = [result.u[:, i] for i in range(result.nu)]
     p = [float(v) for v in ocp.param_defaults]
-    ineq = list(getattr(ocp, "inequalities", []) or [])
+    ineq = list(getattr(ocp, "all_inequalities", None) or getattr(ocp, "inequalities", []) or [])
     if ineq:
         f = sp.lambdify([ocp.x, ocp.u, ocp.p], [q.g for q in ineq], "numpy")
         g = np.array([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in f(xs, us, p)])

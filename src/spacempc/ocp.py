@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
-__all__ = ["OCP", "InputBound", "Inequality"]
+__all__ = ["OCP", "InputBound", "Inequality", "Barrier", "relaxed_log_barrier"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,44 @@ class Inequality:
     def expr(self) -> sp.Expr:
         """The equality ``g + v^2 = 0``."""
         return self.g + self.v**2
+
+
+def relaxed_log_barrier(z, delta) -> sp.Expr:
+    """The relaxed logarithmic barrier ``B(z)`` of a margin ``z`` (``z > 0``: satisfied).
+
+    ``B(z) = -ln z`` for ``z > delta`` and, below, the quadratic that continues it with the same
+    value, slope and curvature at ``delta`` (Feller & Ebenbauer's relaxation):
+    ``B(z) = ((z - 2 delta) / delta)^2 / 2 - 1/2 - ln delta``. ``B`` is twice continuously
+    differentiable and finite everywhere, so a violated constraint costs a finite, growing
+    amount and its gradient never vanishes or overflows.
+
+    >>> import sympy as sp
+    >>> z = sp.Symbol("z", real=True)
+    >>> B = relaxed_log_barrier(z, sp.Rational(1, 10))
+    >>> float(B.subs(z, 1)), float(B.subs(z, 0))
+    (0.0, 4.302585092994046)
+    """
+    z, delta = sp.sympify(z), sp.sympify(delta)
+    quad = ((z - 2 * delta) / delta) ** 2 / 2 - sp.Rational(1, 2) - sp.log(delta)
+    return sp.Piecewise((-sp.log(z), z > delta), (quad, True))
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """One general inequality ``g(t, x, u, p) <= 0`` handled by a relaxed logarithmic barrier
+    in the stage cost: ``weight * B(-g)`` (:func:`relaxed_log_barrier` with width ``width``, in
+    the units of ``g``). No dummy input and no multiplier: the optimality system keeps its size,
+    and a constraint that becomes active at the end of the horizon leaves it regular (a slack
+    ``v`` there goes to 0, where the Jacobian is singular and ``v`` can change sign)."""
+
+    g: sp.Expr
+    weight: sp.Expr
+    width: sp.Expr
+    name: str
+
+    def cost(self) -> sp.Expr:
+        """``weight * B(-g)``, added to the stage cost."""
+        return self.weight * relaxed_log_barrier(-self.g, self.width)
 
 
 def _split_names(names: str | list[str] | tuple[str, ...], what: str) -> list[str]:
@@ -145,6 +183,7 @@ class OCP:
         self.constraints: list = []
         self._names: set[str] = {"t"}
         self._ineq: list[Inequality] = []
+        self._barriers: list[Barrier] = []
         # implicit dynamics (eq. 1): mass_matrix(t, x, p) a = forcing(t, x, u, p)
         self._a: list[sp.Symbol] = []
         self.acceleration_units: list[str] = []
@@ -231,6 +270,28 @@ class OCP:
         self._bounds.append(InputBound(u, lo, hi, v, mu, w))
         return v
 
+    def _inequality_expr(self, expr, what: str) -> sp.Expr:
+        """``g`` of ``g <= 0`` from a relational or an expression, its symbols checked."""
+        if isinstance(expr, bool) or expr is sp.true or expr is sp.false:
+            raise ValueError(f"{what}: the constraint is always {bool(expr)}; expected an expression of x, u, p")
+        if isinstance(expr, (sp.LessThan, sp.StrictLessThan)):
+            g = sp.sympify(expr.lhs) - sp.sympify(expr.rhs)
+        elif isinstance(expr, (sp.GreaterThan, sp.StrictGreaterThan)):
+            g = sp.sympify(expr.rhs) - sp.sympify(expr.lhs)
+        elif isinstance(expr, sp.core.relational.Relational):
+            raise ValueError(f"{what}: expected <=, <, >= or >, got {type(expr).__name__} in {expr}")
+        else:
+            try:
+                g = sp.sympify(expr)
+            except (TypeError, sp.SympifyError):
+                raise TypeError(f"{what}: expected an expression or a relational, got {expr!r}") from None
+        allowed = set(self._x) | set(self._u) | set(self._p) | {self.t}
+        extra = g.free_symbols - allowed
+        if extra:
+            names = ", ".join(sorted(s.name for s in extra))
+            raise ValueError(f"{what}: uses symbols that are not states, inputs or parameters: {names}")
+        return g
+
     def inequality(self, expr, dummy_weight: float = 1e-2, name: str | None = None) -> sp.Symbol:
         """General inequality ``g(t, x, u, p) <= 0`` on states and inputs (eq. 16-18).
 
@@ -266,35 +327,83 @@ class OCP:
         >>> ocp.inequalities[0].g, v
         (x2 - 0.5, v_speed)
         """
-        if isinstance(expr, bool) or expr is sp.true or expr is sp.false:
-            raise ValueError(f"inequality: the constraint is always {bool(expr)}; expected an expression of x, u, p")
-        if isinstance(expr, (sp.LessThan, sp.StrictLessThan)):
-            g = sp.sympify(expr.lhs) - sp.sympify(expr.rhs)
-        elif isinstance(expr, (sp.GreaterThan, sp.StrictGreaterThan)):
-            g = sp.sympify(expr.rhs) - sp.sympify(expr.lhs)
-        elif isinstance(expr, sp.core.relational.Relational):
-            raise ValueError(f"inequality: expected <=, <, >= or >, got {type(expr).__name__} in {expr}")
-        else:
-            try:
-                g = sp.sympify(expr)
-            except (TypeError, sp.SympifyError):
-                raise TypeError(f"inequality: expected an expression or a relational, got {expr!r}") from None
+        g = self._inequality_expr(expr, "inequality")
         try:
             w = float(dummy_weight)
         except (TypeError, ValueError):
             raise TypeError(f"inequality: dummy_weight must be a number, got {dummy_weight!r}") from None
         if not (math.isfinite(w) and w > 0):
             raise ValueError(f"inequality: dummy_weight must be finite and > 0, got {dummy_weight!r}")
-        allowed = set(self._x) | set(self._u) | set(self._p) | {self.t}
-        extra = g.free_symbols - allowed
-        if extra:
-            names = ", ".join(sorted(s.name for s in extra))
-            raise ValueError(f"inequality: uses symbols that are not states, inputs or parameters: {names}")
-        nm = f"g{len(self._ineq) + 1}" if name is None else name
+        nm = f"g{len(self._ineq) + len(self._barriers) + 1}" if name is None else name
         (nm,) = _split_names(nm, "inequality name")
+        self._check_constraint_name(nm)
         v, mu = self._new_symbols([f"v_{nm}", f"mu_{nm}"], "inequality")
         self._ineq.append(Inequality(g, v, mu, w, nm))
         return v
+
+    def barrier(self, expr, weight=1.0, width=0.1, name: str | None = None) -> Barrier:
+        """General inequality ``g(t, x, u, p) <= 0`` by a relaxed logarithmic barrier.
+
+        Adds ``weight * B(-g)`` to the stage cost, with ``B(z) = -ln z`` for ``z > width`` and
+        its quadratic continuation below (:func:`relaxed_log_barrier`). Beside the slack form
+        of :meth:`inequality` (the paper's eq. 16-18): no dummy input and no multiplier, so the
+        optimality system keeps its size and stays regular where the constraint is active. The
+        price: the constraint is soft. The barrier pushes away from the boundary even where
+        ``g < 0`` (gradient ``weight / |g|``), and a strong enough pull can violate it inside
+        the relaxed zone (``g > -width``); the metrics report the largest ``g`` of a run
+        (``max_constraint_violation``). Prefer it for state constraints (positions,
+        distances) that become active along the horizon: a slack there has no input to act
+        on (relative degree 2 for a position), goes to 0 and can change sign.
+
+        Parameters
+        ----------
+        expr : sympy relational or expression
+            As for :meth:`inequality`.
+        weight : float or sympy expression of parameters, optional
+            ``w > 0``, in units of the cost (default 1). A parameter symbol makes it a runtime
+            value.
+        width : float or sympy expression of parameters, optional
+            ``delta > 0``, the margin below which the barrier turns quadratic, in the units of
+            ``g`` (default 0.1).
+        name : str, optional
+            Name of the constraint (reports); default ``g<k>``.
+
+        Returns
+        -------
+        Barrier
+
+        Examples
+        --------
+        >>> import spacempc as smp
+        >>> ocp = smp.OCP("di")
+        >>> x1, x2 = ocp.states("x1 x2", units="m m/s")
+        >>> (u1,) = ocp.inputs("u1", units="N")
+        >>> b = ocp.barrier(x2 <= 0.5, weight=0.1, width=0.05, name="speed")
+        >>> b.g, ocp.nuc
+        (x2 - 0.5, 1)
+        """
+        g = self._inequality_expr(expr, "barrier")
+        vals = []
+        for what, val in (("weight", weight), ("width", width)):
+            if isinstance(val, bool) or not isinstance(val, (int, float, sp.Expr)):
+                raise TypeError(f"barrier: {what} must be a number or an expression of parameters, got {val!r}")
+            e = sp.sympify(val)
+            if not e.free_symbols <= set(self._p):
+                names = ", ".join(sorted(s.name for s in e.free_symbols - set(self._p)))
+                raise ValueError(f"barrier: {what} may use parameters only, got symbols {names}")
+            if not e.free_symbols and not (e.is_number and math.isfinite(float(e)) and float(e) > 0):
+                raise ValueError(f"barrier: {what} must be finite and > 0, got {val!r}")
+            vals.append(sp.Float(float(e)) if not e.free_symbols else e)
+        nm = f"g{len(self._ineq) + len(self._barriers) + 1}" if name is None else name
+        (nm,) = _split_names(nm, "barrier name")
+        self._check_constraint_name(nm)
+        b = Barrier(g, vals[0], vals[1], nm)
+        self._barriers.append(b)
+        return b
+
+    def _check_constraint_name(self, nm: str) -> None:
+        if nm in {q.name for q in self._ineq} | {q.name for q in self._barriers}:
+            raise ValueError(f"inequality name: {nm!r} is already used by another inequality")
 
     def accelerations(self, names, units=None) -> tuple[sp.Symbol, ...]:
         """Declare acceleration symbols ``a`` of implicit dynamics ``M(t, x, p) a = r(t, x, u, p)``.
@@ -358,6 +467,17 @@ class OCP:
     @property
     def inequalities(self) -> list[Inequality]:
         return list(self._ineq)
+
+    @property
+    def barriers(self) -> list[Barrier]:
+        """The inequalities handled by barriers (:meth:`barrier`)."""
+        return list(self._barriers)
+
+    @property
+    def all_inequalities(self) -> list:
+        """Every general inequality, slack form (:meth:`inequality`) then barriers
+        (:meth:`barrier`): each has ``.g`` (``g <= 0``) and ``.name``."""
+        return list(self._ineq) + list(self._barriers)
 
     @property
     def ng(self) -> int:
@@ -447,13 +567,16 @@ class OCP:
                 + [sp.sympify(c) for c in self.constraints])
 
     def full_stage_cost(self) -> sp.Expr:
-        """``L`` including ``-dummy_weight * v`` for boxes declared with a dummy weight."""
+        """``L`` including ``-dummy_weight * v`` for boxes declared with a dummy weight and
+        inequalities in slack form, and the barrier terms (:meth:`barrier`)."""
         L = sp.sympify(self.stage_cost)
         for b in self._bounds:
             if b.dummy_weight != 0.0:
                 L = L - sp.Float(b.dummy_weight) * b.v
         for g in self._ineq:
             L = L - sp.Float(g.dummy_weight) * g.v
+        for b in self._barriers:
+            L = L + b.cost()
         return L
 
     def hamiltonian(self, lmd: list[sp.Symbol]) -> sp.Expr:
@@ -547,6 +670,8 @@ class OCP:
         # is what it always was
         if self._ineq:
             parts.append(sp.srepr([(g.name, g.g, g.dummy_weight) for g in self._ineq]))
+        if self._barriers:
+            parts.append(sp.srepr([(b.name, b.g, b.weight, b.width) for b in self._barriers]))
         if self._a:
             parts.append(repr([s.name for s in self._a]))
             # args in SymPy's canonical order, unsorted: sorting them for printing took seconds
@@ -559,5 +684,6 @@ class OCP:
         return (
             f"OCP({self.name!r}, states={self.state_names}, inputs={self.input_names}, "
             f"params={self.param_names}, boxes={len(self._bounds)}, inequalities={len(self._ineq)}, "
+            f"barriers={len(self._barriers)}, "
             f"constraints={len(self.constraints)}, implicit={self.is_implicit})"
         )

@@ -231,7 +231,9 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
                        link_length_m: float = 1.0, link_mass_kg: float = 10.0,
                        joint_damping_Nms_per_rad: float = 0.0, grasp_stiffness=(1e3, 1e3, 100.0),
                        grasp_damping=(100.0, 100.0, 10.0), keepout_m: float = 2.5,
-                       keepout_weight: float = 1e-2, mean_motion_rad_s: float = 1.13e-3, *, Q=None,
+                       keepout_weight: float = 1e-2, mean_motion_rad_s: float = 1.13e-3, *,
+                       keepout_method: str = "barrier", keepout_barrier_weight: float = 1.0,
+                       keepout_barrier_width_m2: float = 0.5, Q=None,
                        R=None, r_dummy=None, g1: float = 1.0, u_min=None, u_max=None, x_target=None,
                        S_f=None, w_opposing: float = 0.0, w_fuel: float = 0.0,
                        fuel_eps_N: float = 1.0, signed_input: bool = False,
@@ -249,8 +251,11 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
 
     Grasps: spring-dampers between each arm's tip and the middle of the body's side
     (``grasp_stiffness`` = (kx N/m, ky N/m, kth N m/rad), ``grasp_damping`` = (N s/m, N s/m,
-    N m s/rad)). Keep-out: ``(x_s - x_b)^2 + (y_s - y_b)^2 >= keepout_m^2`` for each base
-    (general inequality, slack form; ``keepout_weight`` its dummy weight).
+    N m s/rad)). Keep-out: ``(x_s - x_b)^2 + (y_s - y_b)^2 >= keepout_m^2`` for each base, a
+    general inequality in m^2: with ``keepout_method = "barrier"`` (default) a relaxed log
+    barrier (:meth:`~spacempc.ocp.OCP.barrier`, weight ``keepout_barrier_weight``, width
+    ``keepout_barrier_width_m2`` m^2; both runtime parameters), with ``"slack"`` the paper's
+    slack form (:meth:`~spacempc.ocp.OCP.inequality`, ``keepout_weight`` its dummy weight).
     """
     _no_remedies("planar_cooperative", w_opposing, signed_input)
     nu = 14
@@ -271,11 +276,21 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
     d = ocp.param("keepout", scalar("keepout_m", keepout_m, positive=True), units="m")
     names = [str(q) for q in m.q]
     bx, by = m.q[names.index("body_x")], m.q[names.index("body_y")]
+    if keepout_method not in ("barrier", "slack"):
+        raise ValueError(f"keepout_method: expected 'barrier' or 'slack', got {keepout_method!r}")
+    if keepout_method == "barrier":
+        w = ocp.param("keepout_w", scalar("keepout_barrier_weight", keepout_barrier_weight, positive=True),
+                      units="-")
+        delta = ocp.param("keepout_delta", scalar("keepout_barrier_width_m2", keepout_barrier_width_m2,
+                                                  positive=True), units="m^2")
     for k in (1, 2):
         sx, sy = m.q[names.index(f"s{k}_x")], m.q[names.index(f"s{k}_y")]
-        ocp.inequality(d**2 - (sx - bx) ** 2 - (sy - by) ** 2 <= 0,
-                       dummy_weight=scalar("keepout_weight", keepout_weight, positive=True),
-                       name=f"keepout{k}")
+        g = d**2 - (sx - bx) ** 2 - (sy - by) ** 2 <= 0
+        if keepout_method == "barrier":
+            ocp.barrier(g, weight=w, width=delta, name=f"keepout{k}")
+        else:
+            ocp.inequality(g, dummy_weight=scalar("keepout_weight", keepout_weight, positive=True),
+                           name=f"keepout{k}")
     ocp.monitors = _grasp_loads(m)
     ocp.validate()
     return ocp
@@ -329,7 +344,17 @@ class PlanarCooperativeModel(ModelSection):
         (100.0, 100.0, 10.0), unit="N s/m, N s/m, N m s/rad", doc="grasp damper (x, y, rotation)")
     keepout_m: float = key(2.5, unit="m", gt=0.0,
                            doc="minimum distance between each base's centre and the passive body's centre")
-    keepout_weight: float = key(1e-2, unit="-", gt=0.0, doc="dummy-input weight of the keep-out inequalities")
+    keepout_method: Literal["barrier", "slack"] = key(
+        "barrier", doc="how the keep-out inequalities enter the OCP: 'barrier' (relaxed log barrier in the "
+                       "stage cost, no extra unknowns) or 'slack' (the paper's eq. 16-18: a dummy input and a "
+                       "multiplier each); see docs/decisions.md")
+    keepout_weight: float = key(1e-2, unit="-", gt=0.0, doc="dummy-input weight of the keep-out inequalities "
+                                                            "(keepout_method = 'slack')")
+    keepout_barrier_weight: float = key(1.0, unit="-", gt=0.0, doc="weight of the keep-out barrier terms in the "
+                                                                   "stage cost (keepout_method = 'barrier')")
+    keepout_barrier_width_m2: float = key(0.5, unit="m^2", gt=0.0,
+                                          doc="margin of d^2 - keepout_m^2 below which the barrier turns quadratic "
+                                              "(0.5 m^2: ~0.1 m at 2.5 m; keepout_method = 'barrier')")
     mean_motion_rad_s: float = key(1.13e-3, unit="rad/s", ge=0.0,
                                    doc="mean motion n of the reference orbit (Hill terms; 0 = free space)")
 
@@ -338,7 +363,8 @@ class PlanarCooperativeModel(ModelSection):
             "body_mass_kg", "body_inertia_kgm2", "body_size_m", "servicer_mass_kg",
             "servicer_inertia_kgm2", "servicer_size_m", "link_length_m", "link_mass_kg",
             "joint_damping_Nms_per_rad", "grasp_stiffness", "grasp_damping", "keepout_m",
-            "keepout_weight", "mean_motion_rad_s")}
+            "keepout_weight", "mean_motion_rad_s", "keepout_method", "keepout_barrier_weight",
+            "keepout_barrier_width_m2")}
 
 
 # ----------------------------------------------------------------------------------------------
