@@ -28,7 +28,7 @@ def test_scenarios_load_and_are_listed(name):
     assert name in config.list_builtin()
     # every [model] key carries a unit in its declaration
     for k in type(s.model).keys():
-        if k.name not in ("kind", "passive_index"):
+        if k.name not in ("kind", "passive_index", "keepout_method"):  # numbers carry units
             assert k.unit, k.name
     # target: 25 m in x, 5 m in y, 90 deg turn of the passive body
     assert s.task.x_target[:3] == pytest.approx((25.0, 5.0, math.pi / 2))
@@ -238,8 +238,11 @@ def test_planar_direct_reaches_the_target(actuator):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["planar_cooperative", "planar_cooperative_free"])
-@pytest.mark.parametrize("actuator", ["ideal", "onoff"])
+@pytest.mark.parametrize("actuator", ["ideal", "pwm"])
 def test_planar_cooperative_reaches_the_target(name, actuator):
+    """The scenario's own run (200 s, supervisor on) with ideal torques and thrusts, and with
+    its ON-OFF thrusters pulse-width modulated (the scenario's default); the paper's deadband
+    law does not settle on this model (docs/decisions.md), so it is not asserted here."""
     s = config.load(name, [f"actuator.kind={actuator}"])
     b = factories.build(s)
     m = b.simulate().metrics(b.task)

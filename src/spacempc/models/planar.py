@@ -232,7 +232,7 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
                        joint_damping_Nms_per_rad: float = 0.0, grasp_stiffness=(1e3, 1e3, 100.0),
                        grasp_damping=(100.0, 100.0, 10.0), keepout_m: float = 2.5,
                        keepout_weight: float = 1e-2, mean_motion_rad_s: float = 1.13e-3, *,
-                       keepout_method: str = "barrier", keepout_barrier_weight: float = 1.0,
+                       keepout_method: str = "barrier", keepout_barrier_weight: float = 100.0,
                        keepout_barrier_width_m2: float = 0.5, Q=None,
                        R=None, r_dummy=None, g1: float = 1.0, u_min=None, u_max=None, x_target=None,
                        S_f=None, w_opposing: float = 0.0, w_fuel: float = 0.0,
@@ -350,7 +350,7 @@ class PlanarCooperativeModel(ModelSection):
                        "multiplier each); see docs/decisions.md")
     keepout_weight: float = key(1e-2, unit="-", gt=0.0, doc="dummy-input weight of the keep-out inequalities "
                                                             "(keepout_method = 'slack')")
-    keepout_barrier_weight: float = key(1.0, unit="-", gt=0.0, doc="weight of the keep-out barrier terms in the "
+    keepout_barrier_weight: float = key(100.0, unit="-", gt=0.0, doc="weight of the keep-out barrier terms in the "
                                                                    "stage cost (keepout_method = 'barrier')")
     keepout_barrier_width_m2: float = key(0.5, unit="m^2", gt=0.0,
                                           doc="margin of d^2 - keepout_m^2 below which the barrier turns quadratic "
