@@ -91,6 +91,24 @@ def test_build_actuator_for_planar():
     assert isinstance(factories.build_actuator(config.load("planar_direct")), OnOffDeadband)
 
 
+def test_cooperative_keepout_by_barrier_or_slack():
+    """The keep-out is a barrier by default (no dummies: nuc = 3 nu) with runtime weight and
+    width; ``keepout_method = "slack"`` gives the paper's slack form (a dummy and a multiplier
+    per base); anything else is refused naming the key."""
+    from spacempc.models.planar import planar_cooperative
+
+    ocp = planar_cooperative()
+    assert [b.name for b in ocp.barriers] == ["keepout1", "keepout2"] and ocp.ng == 0
+    assert ocp.nuc == 3 * ocp.nu
+    assert {"keepout_w", "keepout_delta"} <= set(ocp.param_names)
+    slack = planar_cooperative(keepout_method="slack")
+    assert slack.ng == 2 and not slack.barriers and slack.nuc == 3 * slack.nu + 4
+    with pytest.raises(ValueError, match="keepout_method"):
+        planar_cooperative(keepout_method="penalty")
+    s = config.load("planar_cooperative")
+    assert s.model.keepout_method == "barrier" and s.model.keepout_barrier_weight == 100.0
+
+
 # ------------------------------------------------------------------------------------------------
 # metrics on a hand-made planar trajectory
 # ------------------------------------------------------------------------------------------------
