@@ -114,12 +114,12 @@ def main(argv=None) -> int:
         f"({os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f} at the end); ideal actuators, RK4 plant, "
         f"closed loop {args.duration} s from x0 at dt = {settings.dt} s.",
         "",
-        "| controller | update, median wall (ms) | update, median CPU (ms) | CPU ratio | closed-loop cost J | J / J_IPOPT | max ‖F‖ |",
+        "| controller | update, median wall (ms) | update, median CPU (ms) | CPU ratio | closed-loop cost J | J / J_IPOPT - 1 | max ‖F‖ |",
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(f"| {r['name']} | {r['wall_ms']:.2f} | {r['cpu_ms']:.2f} | {r['cpu_ms'] / a['cpu_ms']:.0f}x | "
-                     f"{r['J']:.6g} | {r['J'] / b['J']:.4f} | {r['residual_max']:.2g} |")
+                     f"{r['J']:.7g} | {r['J'] / b['J'] - 1:+.1e} | {r['residual_max']:.2g} |")
     lines += ["", f"IPOPT / C/GMRES CPU time per update: {b['cpu_ms'] / a['cpu_ms']:.0f}x; wall: "
               f"{b['wall_ms'] / a['wall_ms']:.0f}x. Largest difference of the body's pose between the two "
               f"closed loops: x {dpose[0]:.2e} m, y {dpose[1]:.2e} m, theta {dpose[2]:.2e} rad."]

@@ -365,12 +365,15 @@ def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     planar_direct that alone moves the impulse by 2 %: docs/decisions.md)."""
     from spacempc import config, factories
 
+    # the cooperative scenarios reach their target with ideal actuators only (their ON-OFF
+    # thrusters limit-cycle: docs/decisions.md), so that is the run compared there
+    base = ["actuator.kind=ideal"] if scenario.startswith("planar_cooperative") else []
     x0 = list(config.load(scenario).task.x0)
     x0[0] += 1e-12
     out = {}
     for tag, over in (("rk4", ["plant.kind=rk4"]), ("mujoco", ["plant.kind=mujoco"]),
                       ("rk4_perturbed", ["plant.kind=rk4", f"task.x0={x0!r}"])):
-        built = factories.build(config.load(scenario, over))
+        built = factories.build(config.load(scenario, base + over))
         assert getattr(built.plant, "kind", "rk4") == ("mujoco" if tag == "mujoco" else "rk4")
         res = built.simulate()
         assert res.meta["completed"], res.meta["status"]

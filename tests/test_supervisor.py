@@ -244,3 +244,22 @@ def test_spurious_branch_is_detected_and_recovered():
     assert r1.meta["solver_status_counts"].get("degraded", 0) >= 1
     assert any("spurious" in str(e) for e in r1.meta.get("solver_events", []))
     assert r1.x_final[2] > 0.5 and r1.x_final[3] > 0.2  # moving toward 25 m
+
+
+def test_scenario_key_reinit_solve_reaches_the_supervisor():
+    """``supervisor.reinit_solve`` (unset: the controller's default) is what a re-initialisation
+    passes to ``init(solve=...)``: false skips the full-horizon Newton solve (minutes on the
+    13-DOF cooperative model), so a failure there costs one zero-horizon Newton."""
+    from spacempc import config, factories
+
+    for value, expect in (("false", False), ("true", True), (None, None)):
+        s = config.load("direct", [] if value is None else [f"supervisor.reinit_solve={value}"])
+        sup = factories.build(s).controller
+        assert sup.reinit_solve is expect
+        calls = []
+        inner = sup.controller
+        sup.controller = type("Spy", (), {"init": lambda self, t, x, **kw: calls.append(kw.get("solve")),
+                                          "U": inner.U})()
+        sup._reinitialise(0.0, np.zeros(inner.nx))
+        assert calls == [expect]
+    assert config.load("planar_cooperative").supervisor.reinit_solve is False

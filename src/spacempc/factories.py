@@ -264,7 +264,7 @@ def build_supervisor(scenario: Scenario, controller):
 
     return Supervisor(controller, policy=v.policy, residual_limit=v.residual_limit,
                       value_limit=v.value_limit, hold_max_samples=v.hold_max_samples,
-                      check_costates=v.check_costates, reinit=v.reinit,
+                      check_costates=v.check_costates, reinit=v.reinit, reinit_solve=v.reinit_solve,
                       check_curvature=v.check_curvature, curvature_patience=v.curvature_patience,
                       curvature_fraction=v.curvature_fraction)
 
