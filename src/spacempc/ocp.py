@@ -97,7 +97,7 @@ def relaxed_log_barrier(z, delta) -> sp.Expr:
     >>> z = sp.Symbol("z", real=True)
     >>> B = relaxed_log_barrier(z, sp.Rational(1, 10))
     >>> float(B.subs(z, 1)), float(B.subs(z, 0))
-    (0.0, 4.302585092994046)
+    (0.0, 3.802585092994046)
     """
     z, delta = sp.sympify(z), sp.sympify(delta)
     quad = ((z - 2 * delta) / delta) ** 2 / 2 - sp.Rational(1, 2) - sp.log(delta)
