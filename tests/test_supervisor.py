@@ -247,12 +247,12 @@ def test_spurious_branch_is_detected_and_recovered():
 
 
 def test_scenario_key_reinit_solve_reaches_the_supervisor():
-    """``supervisor.reinit_solve`` (unset: the controller's default) is what a re-initialisation
+    """``supervisor.reinit_solve`` (default true) is what a re-initialisation
     passes to ``init(solve=...)``: false skips the full-horizon Newton solve (minutes on the
     13-DOF cooperative model), so a failure there costs one zero-horizon Newton."""
     from spacempc import config, factories
 
-    for value, expect in (("false", False), ("true", True), (None, None)):
+    for value, expect in (("false", False), ("true", True), (None, True)):
         s = config.load("direct", [] if value is None else [f"supervisor.reinit_solve={value}"])
         sup = factories.build(s).controller
         assert sup.reinit_solve is expect

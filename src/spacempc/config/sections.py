@@ -164,10 +164,10 @@ class SupervisorSection(Section):
                                 doc="policy hold: failed updates holding the last input before switching off")
     check_costates: bool = key(True, doc="also check the costates every update")
     reinit: bool = key(True, doc="re-initialise (zero-horizon Newton) at the current state after a failure")
-    reinit_solve: bool | None = key(
-        None, doc="after the zero-horizon Newton of a re-initialisation, also converge the full horizon "
-                  "(Newton-GMRES on N stages; minutes on a 13-DOF model): true, false (continue from the "
-                  "zero-horizon solution at every stage), or unset: the controller's default (true while T > 0)")
+    reinit_solve: bool = key(
+        True, doc="after the zero-horizon Newton of a re-initialisation, also converge the full horizon "
+                  "(Newton-GMRES on N stages; minutes on a 13-DOF model); false: continue from the "
+                  "zero-horizon solution at every stage")
     check_curvature: bool = key(
         True, doc="a spurious branch (most of the horizon at a maximum in a dummy input) is a failure")
     curvature_patience: int = key(20, ge=1, le=10**9,
