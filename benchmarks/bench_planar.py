@@ -35,15 +35,10 @@ def closed_loop(built, ctrl, duration_s):
 
 
 def cpu_update_ms(ctrl, res, n) -> float:
-    x = np.asarray(res.x[-1], dtype=float)
-    t = float(res.t[-1])
-    ts = []
-    for _ in range(n):
-        t += ctrl.dt
-        t0 = time.thread_time()
-        ctrl.update(t, x)
-        ts.append(time.thread_time() - t0)
-    return 1e3 * float(np.median(ts))
+    """Median thread time of ``n`` further updates from the loop's last state (ms)."""
+    from bench_multibody import cpu_update_us  # the same measurement as the multibody table
+
+    return 1e-3 * cpu_update_us(ctrl, res, n=n)
 
 
 def closed_loop_cost(prob, res, stages, dt) -> float:
