@@ -59,9 +59,6 @@ class _Recording:
     def __getattr__(self, name):
         return getattr(self.ctrl, name)
 
-    def init(self, t, x, *a, **k):
-        return self.ctrl.init(t, x, *a, **k)
-
     def update(self, t, x):
         u = self.ctrl.update(t, x)
         self.z0.append(np.array(self.ctrl.stages[0], dtype=float))
