@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from spacempc.sim.actuators import (G0_M_PER_S2, PWM, PWPF, OnOffDeadband, Schmitt, propellant_kg,
-                                pwpf_duty_cycle)
+from spacempc.sim.actuators import (G0_M_PER_S2, PWM, PWPF, OnOffDeadband, Schmitt, SigmaDelta,
+                                propellant_kg, pwpf_duty_cycle)
 from spacempc.sim.result import Result
 
 
@@ -81,6 +81,7 @@ def test_pwm_min_duty_drops_small_pulses():
     lambda **k: Schmitt(on_N=5.0, off_N=2.5, **k),
     lambda **k: PWPF(tau_s=0.05, **k),
     lambda **k: PWM(substeps=5, **k),
+    lambda **k: SigmaDelta(substeps=2, **k),
 ])
 def test_minimum_on_and_off_time_are_respected(make):
     dt = 0.01
@@ -140,3 +141,56 @@ def test_propellant_metric_of_a_result():
     m = r.metrics(passive_index=0, target_m=1.0)
     assert m["impulse_Ns"] == pytest.approx(50.0)
     assert m["propellant_kg"] == pytest.approx(50.0 / (200.0 * 9.80665))
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_sigma_delta_impulse_tracks_the_command_within_one_pulse(substeps):
+    """The running delivered impulse stays within one slot's pulse of the commanded impulse, for
+    any command (including commands far below every other modulator's dead zone and above u_max)."""
+    dt, u_max = 0.01, 50.0
+    rng = np.random.default_rng(7)
+    cmds = np.column_stack([rng.uniform(0.0, 3.0, 3000), rng.uniform(-80.0, 10.0, 3000)])
+    act = SigmaDelta(u_max=u_max, substeps=substeps, directions=(+1, -1))
+    prof = _drive(act, cmds, dt)
+    h = dt / substeps
+    pulse = u_max * h
+    assert set(np.unique(prof[:, 0])) <= {0.0, 50.0} and set(np.unique(prof[:, 1])) <= {0.0, -50.0}
+    demand = np.column_stack([np.clip(cmds[:, 0], 0, u_max), np.clip(-cmds[:, 1], 0, u_max)])
+    owed = np.cumsum(np.repeat(demand, substeps, axis=0) * h, axis=0)
+    given = np.cumsum(np.abs(prof) * h, axis=0)
+    assert np.max(np.abs(owed - given)) <= pulse * (1 + 1e-12)
+    assert np.count_nonzero(prof[:, 0]) > 0  # 0-3 N commands fire (a 5 N deadband would not)
+    assert np.all(OnOffDeadband(deadband=5.0).apply(0.0, [3.0, 0.0], dt) == 0.0)
+
+
+def test_sigma_delta_small_constant_command_and_reset():
+    act = SigmaDelta(u_max=50.0, threshold=1.0)
+    prof = _drive(act, [[1.0, 0.0]] * 500)
+    on = np.flatnonzero(prof[:, 0])
+    assert on.size == 10 and np.all(np.diff(on) == 50)  # one sample in 50: 1 N on average
+    assert on[0] == 49  # threshold 1: fires only once a whole pulse is owed
+    half = SigmaDelta(u_max=50.0)
+    assert np.flatnonzero(_drive(half, [[1.0, 0.0]] * 100)[:, 0])[0] == 24  # threshold 0.5: rounds
+    act.reset()
+    assert np.all(act.apply(0.0, [0.0, 0.0], 0.01) == 0.0)
+
+
+def test_sigma_delta_bad_threshold_is_named():
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="threshold"):
+            SigmaDelta(threshold=bad)
+
+
+def test_sigma_delta_books_the_pulses_that_min_on_time_lengthens():
+    """With a minimum on-time of 3 samples each pulse delivers three times what the command
+    asked; the accumulator pays it back, so the running impulse still tracks the command."""
+    dt, u_max = 0.01, 50.0
+    rng = np.random.default_rng(3)
+    cmds = np.column_stack([rng.uniform(0.0, 6.0, 4000), np.zeros(4000)])
+    act = SigmaDelta(u_max=u_max, min_on_s=0.03, min_off_s=0.01)
+    prof = _drive(act, cmds, dt)
+    err = np.cumsum(cmds[:, 0] * dt) - np.cumsum(prof[:, 0] * dt)
+    assert np.max(np.abs(err)) <= u_max * 0.03 + u_max * dt + 1e-9
+    starts, stops = _runs(prof[:, 0] != 0)
+    assert np.all((stops - starts)[stops < prof.shape[0]] >= 3)
+    assert abs(err[-1]) < u_max * 0.04  # no drift over 40 s (3.0 N average, 120 N s delivered)

@@ -256,11 +256,12 @@ def test_planar_direct_reaches_the_target(actuator):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["planar_cooperative", "planar_cooperative_free"])
-@pytest.mark.parametrize("actuator", ["ideal", "pwm"])
+@pytest.mark.parametrize("actuator", ["ideal", "sigma_delta"])
 def test_planar_cooperative_reaches_the_target(name, actuator):
-    """The scenario's own run (200 s, supervisor on) with ideal torques and thrusts, and with
-    its ON-OFF thrusters pulse-width modulated (the scenario's default); the paper's deadband
-    law does not settle on this model (docs/decisions.md), so it is not asserted here."""
+    """The scenario's own run (200 s, supervisor on) with ideal torques and thrusts, and with its
+    ON-OFF thrusters fired by the impulse-matching modulator (the scenario's default, 5 ms
+    pulses); the paper's deadband law does not settle on this model (docs/decisions.md), so it
+    is not asserted here."""
     s = config.load(name, [f"actuator.kind={actuator}"])
     b = factories.build(s)
     m = b.simulate().metrics(b.task)

@@ -302,8 +302,8 @@ def build_faults(scenario: Scenario) -> list:
 
 def build_actuator(scenario: Scenario):
     """The actuator of the [actuator] section: :class:`~spacempc.sim.actuators.OnOffDeadband`
-    (eq. 4-5, thruster 1 pushes +x, thruster 2 pushes -x), ``Schmitt``, ``PWPF``, ``PWM`` or
-    ``Ideal``."""
+    (eq. 4-5, thruster 1 pushes +x, thruster 2 pushes -x), ``Schmitt``, ``PWPF``, ``PWM``,
+    ``SigmaDelta`` or ``Ideal``."""
     from spacempc.sim import actuators
 
     a = scenario.actuator
@@ -332,6 +332,9 @@ def _modulator(a, directions):
                               off=a.pwpf_off, **timing)
     if a.kind == "pwm":
         return actuators.PWM(u_max=a.u_max_N, substeps=a.pwm_slots, **timing)
+    if a.kind == "sigma_delta":
+        return actuators.SigmaDelta(u_max=a.u_max_N, substeps=a.sigma_delta_slots,
+                                    threshold=a.sigma_delta_threshold, **timing)
     return actuators.OnOffDeadband(u_max=a.u_max_N, deadband=a.deadband_N, **timing)
 
 

@@ -109,9 +109,11 @@ class HorizonSection(Section):
 class ActuatorSection(Section):
     SECTION = "actuator"
     DOC = "what turns u_mpc into forces (SPEC 3)"
-    kind: Literal["onoff", "ideal", "schmitt", "pwpf", "pwm"] = key(
+    kind: Literal["onoff", "ideal", "schmitt", "pwpf", "pwm", "sigma_delta"] = key(
         "onoff", doc="onoff = ON-OFF thrusters with deadband (eq. 4-5), ideal = u_mpc applied (planar models: clipped to bounds.u_min_N .. u_max_N), "
-                     "schmitt = hysteresis, pwpf = pulse-width pulse-frequency, pwm = pulse width")
+                     "schmitt = hysteresis, pwpf = pulse-width pulse-frequency, pwm = pulse width, "
+                     "sigma_delta = impulse-matching pulses (the delivered impulse within one pulse of the "
+                     "commanded one; no dead zone)")
     u_max_N: float = key(50.0, unit="N", gt=0.0, doc="thrust of one ON thruster")
     deadband_N: float = key(5.0, unit="N", ge=0.0,
                             doc="trigger level f_t (onoff; the switch-on level of schmitt)")
@@ -122,6 +124,10 @@ class ActuatorSection(Section):
     pwpf_off: float = key(0.15, unit="-", ge=0.0,
                           doc="pwpf: switch-off level (fraction of u_max, < pwpf_on)")
     pwm_slots: int = key(10, ge=1, le=10_000, doc="pwm: valve slots per sampling period")
+    sigma_delta_slots: int = key(1, ge=1, le=10_000,
+                                 doc="sigma_delta: valve slots per sampling period (one pulse = u_max_N * dt_s / slots)")
+    sigma_delta_threshold: float = key(0.5, unit="-", gt=0.0, le=1.0,
+                                       doc="sigma_delta: owed impulse that fires a slot, as a fraction of one pulse")
     min_on_s: float = key(0.0, unit="s", ge=0.0, doc="minimum on-time (impulse bit / u_max)")
     min_off_s: float = key(0.0, unit="s", ge=0.0, doc="minimum off-time")
     isp_s: float = key(220.0, unit="s", gt=0.0,

@@ -23,6 +23,9 @@ PWPF
 PWM
     Pulse-width modulator: opens the valve for a fraction ``u/u_max`` of each sampling period
     (``substeps`` slots per period).
+SigmaDelta
+    Impulse-matching modulator: fires whole slots so that the delivered impulse tracks the
+    commanded one within one pulse, carrying the error from sample to sample (no dead zone).
 SignedToPair
     Controller adapter: one signed force per axis mapped onto the +x / -x thruster pair, so the
     two can never be commanded together.
@@ -62,7 +65,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["Actuator", "Ideal", "OnOffDeadband", "Schmitt", "PWPF", "PWM", "SignedToPair", "Mixed",
+__all__ = ["Actuator", "Ideal", "OnOffDeadband", "Schmitt", "PWPF", "PWM", "SigmaDelta", "SignedToPair", "Mixed",
            "G0_M_PER_S2", "propellant_kg", "pwpf_duty_cycle"]
 
 #: Standard gravity g0 (m/s^2), for propellant mass from impulse and specific impulse.
@@ -262,7 +265,9 @@ class Actuator:
         if not np.all(np.isfinite(profile)):
             raise RuntimeError(f"{type(self).__name__}._apply returned non-finite forces: {profile!r}")
         if self.min_on_s > 0.0 or self.min_off_s > 0.0:
+            requested = profile
             profile = self._enforce_timing(profile, dt / self.substeps)
+            self._delivered(requested, profile, dt / self.substeps)
         self._t_last = t
         self.last_profile = profile
         return profile
@@ -274,6 +279,11 @@ class Actuator:
 
     def _reset(self) -> None:
         """Subclass hook: clear internal state. The default has none."""
+
+    def _delivered(self, requested: np.ndarray, profile: np.ndarray, h: float) -> None:
+        """Subclass hook: ``min_on_s`` / ``min_off_s`` turned the ``requested`` profile (slots of
+        ``h`` s) into ``profile``. The default ignores it; a modulator that tracks the impulse it
+        delivered (:class:`SigmaDelta`) books the difference."""
 
     def _timing_reset(self) -> None:
         self._tm_on: np.ndarray | None = None  # per thruster: currently on?
@@ -695,6 +705,84 @@ class PWM(_Pair):
 
     def __repr__(self) -> str:
         return (f"PWM(u_max={self.u_max.tolist()}, substeps={self.substeps}, min_duty={self.min_duty!r}, "
+                f"directions={[int(d) for d in self.directions]}{self._timing_repr()})")
+
+
+class SigmaDelta(_Pair):
+    """Impulse-matching (first-order sigma-delta) modulator: ON-OFF pulses with no dead zone.
+
+    Per thruster, an accumulator ``e`` (N s) holds the commanded impulse not yet delivered. In
+    each of the ``substeps`` slots of length ``h = dt / substeps`` of a sampling period, with
+    ``d = min(max(directions[i] u_i, 0), u_max[i])`` the command along the thruster and
+    ``P = u_max[i] h`` the impulse of one slot on,
+
+        e += d h;    fire this slot if e >= threshold P;    if fired: e -= P
+
+    so the delivered impulse never differs from the commanded one by more than one slot's
+    pulse ``P``, over any run length: a 1 N command to a 50 N thruster fires one slot in 50,
+    where the deadband law (:class:`OnOffDeadband`) gives nothing below its trigger level, and
+    :class:`PWM` and :class:`PWPF` nothing below half a slot and ``on / gain`` of ``u_max``.
+    The error is carried from sample to sample, which is what removes the dead zone; every
+    pulse is at least one slot long (the minimum impulse bit ``P``; ``min_on_s`` lengthens it).
+
+    Parameters
+    ----------
+    u_max : float or sequence of float, default 50.0
+        Thrust when on (N), > 0.
+    substeps : int, default 1
+        Slots per sampling period (valve switching resolution); 1 fires whole samples.
+    threshold : float, default 0.5
+        Fraction of one pulse ``P`` the accumulator must reach to fire (-), in (0, 1]: 0.5
+        rounds the running impulse to the nearest pulse, 1 fires only impulse already owed.
+    directions : sequence of {+1, -1}, default (+1, -1)
+    min_on_s, min_off_s, isp_s
+        See :class:`Actuator`. The accumulator books what is delivered: a pulse that
+        ``min_on_s`` lengthens is paid back by later pulses skipped, one that ``min_off_s``
+        blocks stays owed, so the running error stays within ``u_max * max(h, min_on_s)`` plus
+        one pulse instead of one pulse.
+
+    Raises
+    ------
+    ValueError
+        For a threshold outside (0, 1], or any bad value (named).
+
+    Examples
+    --------
+    >>> act = SigmaDelta(u_max=50.0)
+    >>> prof = np.vstack([act.apply(0.01 * k, [5.0, 0.0], 0.01) for k in range(100)])
+    >>> int(np.count_nonzero(prof[:, 0])), float(prof[:, 0].mean())
+    (10, 5.0)
+    """
+
+    def __init__(self, u_max=50.0, substeps: int = 1, threshold: float = 0.5,
+                 directions: Sequence[int] = (+1, -1), *, min_on_s: float = 0.0,
+                 min_off_s: float = 0.0, isp_s: float | None = None):
+        super().__init__(u_max, directions, substeps, min_on_s, min_off_s, isp_s)
+        self.threshold = float(_per_thruster(threshold, "threshold", 1, minimum=0.0, strict=True)[0])
+        if self.threshold > 1.0:
+            raise ValueError(f"threshold: expected a fraction of one pulse in (0, 1], got {threshold!r}")
+        self._reset()
+
+    def _reset(self):
+        self._e = np.zeros(self.nu)
+
+    def _apply(self, t, u, dt):
+        h = dt / self.substeps
+        d = np.minimum(self._demand(u), self.u_max)
+        pulse = self.u_max * h
+        out = np.empty((self.substeps, self.nu))
+        for j in range(self.substeps):
+            self._e += d * h
+            fire = self._e >= self.threshold * pulse
+            self._e -= np.where(fire, pulse, 0.0)
+            out[j] = np.where(fire, self.directions * self.u_max, 0.0)
+        return out
+
+    def _delivered(self, requested, profile, h):
+        self._e += (np.abs(requested) - np.abs(profile)).sum(axis=0) * h
+
+    def __repr__(self) -> str:
+        return (f"SigmaDelta(u_max={self.u_max.tolist()}, substeps={self.substeps}, threshold={self.threshold!r}, "
                 f"directions={[int(d) for d in self.directions]}{self._timing_repr()})")
 
 
