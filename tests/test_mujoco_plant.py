@@ -365,9 +365,7 @@ def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     planar_direct that alone moves the impulse by 2 %: docs/decisions.md)."""
     from spacempc import config, factories
 
-    # the cooperative scenarios reach their target with ideal actuators only (their ON-OFF
-    # thrusters limit-cycle: docs/decisions.md), so that is the run compared there
-    base = ["actuator.kind=ideal"] if scenario.startswith("planar_cooperative") else []
+    base = []  # the scenario's own actuators: ON-OFF thrusters (the cooperative ones: 5 ms pulses)
     x0 = list(config.load(scenario).task.x0)
     x0[0] += 1e-12
     out = {}

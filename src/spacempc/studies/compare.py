@@ -62,6 +62,8 @@ VARIANTS: dict[str, tuple[str, Mapping[str, Any]]] = {
     "pwpf": ("PWPF K_m 4.5, tau 2 s, on 0.45 / off 0.15", {"actuator.kind": "pwpf"}),
     "pwm": ("PWM, 10 slots per sample, min on-time 0.002 s",
             {"actuator.kind": "pwm", "actuator.pwm_slots": 10, "actuator.min_on_s": 0.002}),
+    "sigma_delta": ("impulse-matching pulses (sigma-delta), 2 slots of 5 ms per sample, no dead zone",
+                    {"actuator.kind": "sigma_delta", "actuator.sigma_delta_slots": 2}),
     "opposing": ("cost + w_opp (-u1 u2), w_opp = 1 1/N^2", {"cost.w_opposing": 1.0}),
     "fuel": ("cost + w_fuel (sqrt(u^2 + eps^2) - eps), w_fuel = 100 1/N, eps = 2 N",
              {"cost.w_fuel": 100.0, "cost.fuel_eps_N": 2.0}),
