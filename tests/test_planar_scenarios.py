@@ -11,7 +11,7 @@ import pytest
 from spacempc import config, factories
 from spacempc.models import SPECS
 from spacempc.models.planar import outlines, thruster_layout
-from spacempc.sim.actuators import Ideal, Mixed, OnOffDeadband
+from spacempc.sim.actuators import Ideal, Mixed, OnOffDeadband, SigmaDelta
 from spacempc.sim.metrics import Objective
 from spacempc.sim.result import Result
 
@@ -88,7 +88,11 @@ def test_build_actuator_for_planar():
     act = factories.build_actuator(s)
     assert isinstance(act, Mixed) and act.modulated.tolist() == list(range(8))
     assert isinstance(factories.build_actuator(s.with_overrides(["actuator.kind=ideal"])), Ideal)
-    assert isinstance(factories.build_actuator(config.load("planar_direct")), OnOffDeadband)
+    assert isinstance(act.modulator, SigmaDelta) and act.modulator.substeps == 2
+    direct = factories.build_actuator(config.load("planar_direct"))
+    assert isinstance(direct, SigmaDelta) and direct.directions.tolist() == [1] * 8
+    paper = factories.build_actuator(config.load("planar_direct", ["actuator.kind=onoff"]))
+    assert isinstance(paper, OnOffDeadband) and paper.deadband.tolist() == [5.0] * 8
 
 
 def test_cooperative_keepout_by_barrier_or_slack():
@@ -244,8 +248,11 @@ def test_planar_direct_short_run_outputs(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("actuator", ["ideal", "onoff"])
+@pytest.mark.parametrize("actuator", ["ideal", "sigma_delta"])
 def test_planar_direct_reaches_the_target(actuator):
+    """Ideal thrust, and the scenario's ON-OFF thrusters (5 ms impulse-matching pulses). The
+    paper's deadband law ends 0.08-0.22 m from the target depending on bits (docs/decisions.md),
+    so it is not asserted."""
     s = config.load("planar_direct", [f"actuator.kind={actuator}"])
     b = factories.build(s)
     m = b.simulate().metrics(b.task)
