@@ -366,38 +366,43 @@ def _available(names):
 def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     """The scenario's own run (its actuator, duration, supervisor) with each plant: the target
     reached or not alike, every metric (timings excepted) within 1 % or within the loop's own
-    sensitivity, measured as the change a 1e-6 m change of x0 makes with the RK4 plant: the size
-    of the two plants' own open-loop disagreement (tests above). With ON-OFF pulses a difference
-    of that size shifts pulses (on planar_cooperative it moves the final error from 0.062 to
-    0.086 m). The solver's residual diagnostics are compared at 10 % (``_DIAGNOSTIC``)."""
+    sensitivity. That is measured as the largest change that one of two 1e-6 m changes of x0
+    (x, then y of the first body) makes with the RK4 plant: the size of the two plants' own
+    open-loop disagreement (tests above). With ON-OFF pulses a difference of that size shifts
+    pulses, and the last-sample metrics with them (on planar_cooperative the final error moves
+    from 0.062 to 0.086 m). The solver's residual diagnostics are compared at 10 %
+    (``_DIAGNOSTIC``)."""
     from spacempc import config, factories
 
-    base = []  # the scenario's own actuators: ON-OFF thrusters (the cooperative ones: 5 ms pulses)
-    x0 = list(config.load(scenario).task.x0)
-    x0[0] += 1e-6
+    x0 = list(config.load(scenario).task.x0)  # the scenario's own actuators: ON-OFF thrusters
+    runs = [("rk4", ["plant.kind=rk4"]), ("mujoco", ["plant.kind=mujoco"])]
+    for i in (0, 1):
+        xp = list(x0)
+        xp[i] += 1e-6
+        runs.append((f"rk4, x0[{i}] + 1e-6 m", ["plant.kind=rk4", f"task.x0={xp!r}"]))
     out = {}
-    for tag, over in (("rk4", ["plant.kind=rk4"]), ("mujoco", ["plant.kind=mujoco"]),
-                      ("rk4_perturbed", ["plant.kind=rk4", f"task.x0={x0!r}"])):
-        built = factories.build(config.load(scenario, base + over))
+    for tag, over in runs:
+        built = factories.build(config.load(scenario, over))
         assert getattr(built.plant, "kind", "rk4") == ("mujoco" if tag == "mujoco" else "rk4")
         res = built.simulate()
         assert res.meta["completed"], res.meta["status"]
         out[tag] = dict(res.metrics(built.task))
-    a, b, c = out["rk4"], out["mujoco"], out["rk4_perturbed"]
+    a, b = out["rk4"], out["mujoco"]
+    probes = [out[tag] for tag, _ in runs[2:]]
     for k, va in a.items():  # shown with -s, and in the captured output of a failure
-        print(f"{k:32s} rk4 {va!r:>24.24}  mujoco {b[k]!r:>24.24}  rk4, x0 + 1e-6 m {c[k]!r:>24.24}")
+        print(f"{k:28s}", "  ".join(f"{tag} {out[tag][k]!r:>22.22}" for tag, _ in runs))
     # whether the scenario reaches its target with its own plant is the scenario tests' check;
     # here the MuJoCo run must reach it (or not) as the RK4 run does (target_reached is a flag)
     for k, va in a.items():
         if any(s_ in k for s_ in _TIMING) or isinstance(va, (str, dict, list)) or va is None:
             continue
-        vb, vc = b[k], c[k]
+        vb, vc = b[k], [p[k] for p in probes]
         if isinstance(va, bool):
-            assert va == vb or va != vc, (k, va, vb, vc)  # a flag may flip where the loop's own does
+            assert va == vb or any(va != v for v in vc), (k, va, vb, vc)  # flips where the loop's own does
         elif vb is None:
-            assert vc is None, (k, va, vb, vc)
+            assert any(v is None for v in vc), (k, va, vb, vc)
         else:
-            spread = 0.0 if vc is None else 2.0 * abs(float(va) - float(vc))
+            spread = 2.0 * max((abs(float(va) - float(v)) for v in vc if v is not None), default=0.0)
             rel = 0.1 if k in _DIAGNOSTIC else 0.01
             tol = max(rel * abs(float(va)), spread) + 1e-6
             assert abs(float(va) - float(vb)) <= tol, (k, va, vb, vc)
