@@ -346,12 +346,15 @@ def test_parameter_faults_and_overrides_reach_the_mjcf():
 # ------------------------------------------------------------------- closed loop, per scenario
 #: The planar scenarios (issue 12) where they exist: each runs with plant.kind = rk4 and mujoco.
 PLANAR_SCENARIOS = ("planar_direct", "planar_cooperative", "planar_cooperative_free")
-_TIMING = ("update_time", "wall", "_s_per_", "elapsed")
-#: The solver's own residual diagnostics: a peak, a median and a last sample of ||F||, which
+#: Not compared: timings, and the solver's ||F|| at the last sample alone (a single draw of a
+#: value that every thruster pulse moves: on planar_direct 0.28 with RK4, 0.08 with MuJoCo and
+#: 0.24 / 0.29 from x0 + 1e-6 m, while every plant metric agrees).
+_TIMING = ("update_time", "wall", "_s_per_", "elapsed", "final_residual")
+#: The solver's own residual diagnostics over the run: the peak and the median of ||F||, which
 #: jumps by 10-100 at each thruster pulse. Compared at 10 % (or the loop's spread): they say how
 #: well the continuation follows, not where the plant went (on planar_cooperative the peak is
 #: 141.3 with RK4 and 139.5 with MuJoCo, 1.2 %; the perturbed RK4 run happened to give 141.1).
-_DIAGNOSTIC = ("max_residual", "median_residual", "final_residual")
+_DIAGNOSTIC = ("max_residual", "median_residual")
 
 
 def _available(names):
