@@ -349,7 +349,7 @@ PLANAR_SCENARIOS = ("planar_direct", "planar_cooperative", "planar_cooperative_f
 #: Not compared: timings, and the solver's ||F|| at the last sample alone (a single draw of a
 #: value that every thruster pulse moves: on planar_direct 0.28 with RK4, 0.08 with MuJoCo and
 #: 0.24 / 0.29 from x0 + 1e-6 m, while every plant metric agrees).
-_TIMING = ("update_time", "wall", "_s_per_", "elapsed", "final_residual")
+_NOT_COMPARED = ("update_time", "wall", "_s_per_", "elapsed", "final_residual")
 #: The solver's own residual diagnostics over the run: the peak and the median of ||F||, which
 #: jumps by 10-100 at each thruster pulse. Compared at 10 % (or the loop's spread): they say how
 #: well the continuation follows, not where the plant went (on planar_cooperative the peak is
@@ -368,8 +368,8 @@ def _available(names):
 @pytest.mark.parametrize("scenario", _available(PLANAR_SCENARIOS))
 def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     """The scenario's own run (its actuator, duration, supervisor) with each plant: the target
-    reached or not alike, every metric (timings excepted) within 1 % or within the loop's own
-    sensitivity. That is measured as the largest change that one of two 1e-6 m changes of x0
+    reached or not alike, every metric (``_NOT_COMPARED`` excepted) within 1 % or within the
+    loop's own sensitivity. That is measured as the largest change that one of two 1e-6 m changes of x0
     (x, then y of the first body) makes with the RK4 plant: the size of the two plants' own
     open-loop disagreement (tests above). With ON-OFF pulses a difference of that size shifts
     pulses, and the last-sample metrics with them (on planar_cooperative the final error moves
@@ -397,7 +397,7 @@ def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     # whether the scenario reaches its target with its own plant is the scenario tests' check;
     # here the MuJoCo run must reach it (or not) as the RK4 run does (target_reached is a flag)
     for k, va in a.items():
-        if any(s_ in k for s_ in _TIMING) or isinstance(va, (str, dict, list)) or va is None:
+        if any(s_ in k for s_ in _NOT_COMPARED) or isinstance(va, (str, dict, list)) or va is None:
             continue
         vb, vc = b[k], [p[k] for p in probes]
         if isinstance(va, bool):
