@@ -251,7 +251,7 @@ def test_planar_direct_short_run_outputs(tmp_path):
 @pytest.mark.parametrize("actuator", ["ideal", "sigma_delta"])
 def test_planar_direct_reaches_the_target(actuator):
     """Ideal thrust, and the scenario's ON-OFF thrusters (5 ms impulse-matching pulses). The
-    paper's deadband law ends 0.08-0.22 m from the target depending on bits (docs/decisions.md),
+    paper's deadband law ends 0.14-0.31 m from the target depending on bits (docs/decisions.md),
     so it is not asserted."""
     s = config.load("planar_direct", [f"actuator.kind={actuator}"])
     b = factories.build(s)
