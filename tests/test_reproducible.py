@@ -68,3 +68,52 @@ def test_cold_and_warm_cache_runs_are_bit_identical(tmp_path, shooting, derivati
     assert differ.size == 0, (f"cold and warm runs differ from sample {differ[0]} on "
                               f"(max |diff| {np.abs(a - b).max():.3g})")
     assert (cold["status"] == warm["status"]).all()
+
+
+KERNEL_PROBE = textwrap.dedent('''
+    import numpy as np
+    from spacempc import _jit
+    import importlib
+    g = importlib.import_module("spacempc.solver.gmres")
+
+    x, k, r = g.gmres(np.array([[4.0, 1.0], [2.0, 3.0]]), np.array([1.0, 2.0]))
+    assert np.allclose(np.array([[4.0, 1.0], [2.0, 3.0]]) @ x, [1.0, 2.0])
+    print(_jit.KERNEL_DIGEST, len(g.arnoldi_givens.stats.cache_hits) > 0,
+          g.arnoldi_givens._cache._cache_path)
+''')
+
+
+def _probe(src, cache):
+    env = dict(os.environ, SPACEMPC_CACHE_DIR=str(cache), PYTHONPATH=str(src))
+    out = subprocess.run([sys.executable, "-c", KERNEL_PROBE], check=True, env=env, capture_output=True,
+                         text=True, timeout=600, cwd=src).stdout.split()
+    digest, hit, path = out
+    return digest, hit == "True", path
+
+
+def test_package_kernels_recompile_when_the_compiler_flags_change(tmp_path):
+    """numba invalidates a cached function only when its own source file changes; spacempc's own
+    kernels (GMRES) are cached in a folder named by the flags and versions, so a checkout whose
+    flags changed in ``_jit.py`` never loads machine code compiled under the old ones."""
+    import shutil
+
+    import spacempc
+
+    src = tmp_path / "src"
+    shutil.copytree(os.path.dirname(spacempc.__file__), src / "spacempc",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    cache = tmp_path / "cache"
+    d1, hit1, path1 = _probe(src, cache)
+    d2, hit2, path2 = _probe(src, cache)
+    assert (hit1, hit2) == (False, True), "the second process should load the first one's GMRES"
+    assert d1 == d2 and path1 == path2 and path1.startswith(str(cache / f"numba_kernels_{d1}"))
+    assert not (src / "spacempc" / "solver" / "__pycache__").exists() or not any(
+        (src / "spacempc" / "solver" / "__pycache__").glob("*.nbi")), "nothing cached in the source tree"
+    jit = src / "spacempc" / "_jit.py"
+    text = jit.read_text()
+    assert 'FASTMATH = {"contract", "arcp", "nsz", "afn"}' in text
+    jit.write_text(text.replace('FASTMATH = {"contract", "arcp", "nsz", "afn"}',
+                                'FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}'))
+    d3, hit3, path3 = _probe(src, cache)
+    assert d3 != d1 and not hit3, "new flags must compile GMRES afresh, not load the old machine code"
+    assert path3.startswith(str(cache / f"numba_kernels_{d3}"))

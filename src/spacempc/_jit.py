@@ -1,4 +1,4 @@
-"""Compiler flags shared by every numba kernel of spacempc.
+"""Compiler flags and the disk cache shared by every numba kernel of spacempc.
 
 Fast-math without ``reassoc``, ``nnan`` and ``ninf``:
 
@@ -12,6 +12,89 @@ Fast-math without ``reassoc``, ``nnan`` and ``ninf``:
   its kernels were just compiled or loaded from the cache (``tests/test_reproducible.py``).
 * ``nnan`` and ``ninf`` are left out so that the NaN and infinity checks (solver failure
   detection) stay valid.
+
+Where the machine code is cached
+--------------------------------
+Kernels generated for a problem live in a package whose folder name hashes the problem, the
+generator, the solver core, these flags and the numba version (:mod:`spacempc.codegen`).
+The few kernels defined in spacempc's own modules (:mod:`spacempc.solver.gmres`) are compiled
+by :func:`njit_cached`, which caches them in :func:`kernel_cache_dir`, a folder of the same
+cache root named by :data:`KERNEL_DIGEST`. numba itself invalidates a cached function only when
+*its own* source file changes, so with its default in-tree ``__pycache__`` a checkout whose flags
+changed here (or whose numba or Python changed under the same files) loaded machine code compiled
+under the old flags, and computed different bits (``tests/test_reproducible.py``).
 """
 
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+
 FASTMATH = {"contract", "arcp", "nsz", "afn"}
+
+__all__ = ["FASTMATH", "KERNEL_DIGEST", "cache_root", "kernel_cache_dir", "njit_cached"]
+
+
+def cache_root() -> Path:
+    """Root of spacempc's kernel cache: ``$SPACEMPC_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/spacempc``, else ``~/.cache/spacempc``."""
+    env = os.environ.get("SPACEMPC_CACHE_DIR")
+    if env:
+        return Path(env).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "spacempc"
+
+
+def _kernel_digest() -> str:
+    """Hash of everything that shapes the machine code of the package-level kernels beyond their
+    own source file: these flags (this file), numba, llvmlite and the Python build."""
+    import llvmlite
+    import numba
+
+    h = hashlib.sha256(Path(__file__).read_bytes())
+    h.update(repr(sorted(FASTMATH)).encode())
+    for part in (numba.__version__, llvmlite.__version__, sys.version):
+        h.update(part.encode())
+    return h.hexdigest()[:12]
+
+
+KERNEL_DIGEST = _kernel_digest()
+
+
+def kernel_cache_dir() -> Path:
+    """Folder where :func:`njit_cached` kernels are cached (under :func:`cache_root` at import)."""
+    return _KERNEL_DIR
+
+
+_KERNEL_DIR = cache_root() / f"numba_kernels_{KERNEL_DIGEST}"
+
+
+def njit_cached(**options):
+    """``numba.njit(cache=True, fastmath=FASTMATH, **options)``, cached in :func:`kernel_cache_dir`.
+
+    numba picks a function's cache folder when it is decorated, from ``numba.config.CACHE_DIR``;
+    it is set to the digest-named folder for that moment only, so user code that uses numba is
+    not affected. Where that folder cannot be created the kernel is compiled in every process
+    instead (never loaded from a cache that might be stale).
+    """
+    from numba import config, njit
+
+    try:
+        _KERNEL_DIR.mkdir(parents=True, exist_ok=True)
+        writable = os.access(_KERNEL_DIR, os.W_OK)
+    except OSError:
+        writable = False
+
+    def wrap(func):
+        if not writable:
+            return njit(cache=False, fastmath=FASTMATH, **options)(func)
+        saved = config.CACHE_DIR
+        config.CACHE_DIR = str(_KERNEL_DIR)
+        try:
+            return njit(cache=True, fastmath=FASTMATH, **options)(func)
+        finally:
+            config.CACHE_DIR = saved
+
+    return wrap

@@ -238,7 +238,7 @@ def _cmd_compare(args) -> int:
 
 
 def _configure_cache(p):
-    p.add_argument("--clear", action="store_true", help="delete every generated kernel package")
+    p.add_argument("--clear", action="store_true", help="delete every cached kernel folder")
 
 
 @command("cache", "show (or --clear) the compiled-kernel cache ($SPACEMPC_CACHE_DIR or ~/.cache/spacempc)",
@@ -247,11 +247,11 @@ def _cmd_cache(args) -> int:
     from spacempc import codegen
 
     if args.clear:
-        print(f"removed {codegen.clear_disk_cache()} generated packages from {codegen.cache_dir()}")
+        print(f"removed {codegen.clear_disk_cache()} cached kernel folders from {codegen.cache_dir()}")
         return EXIT_OK
     entries = codegen.cache_entries()
     total = sum(size for _, size in entries)
-    print(f"{codegen.cache_dir()}: {len(entries)} generated packages, {total / 1e6:.1f} MB")
+    print(f"{codegen.cache_dir()}: {len(entries)} cached kernel folders, {total / 1e6:.1f} MB")
     for name, size in entries:
         print(f"  {name}  {size / 1e3:.0f} kB")
     return EXIT_OK

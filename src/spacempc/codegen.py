@@ -59,6 +59,7 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
+from ._jit import cache_root
 from .ocp import OCP
 
 __all__ = ["compile_ocp", "CompiledProblem", "cache_dir", "cache_entries", "clear_disk_cache", "clear_memory_cache"]
@@ -69,12 +70,9 @@ _MEMO: dict[str, "CompiledProblem"] = {}
 
 
 def cache_dir() -> Path:
-    """Root of the kernel cache: ``$SPACEMPC_CACHE_DIR`` or ``~/.cache/spacempc``."""
-    env = os.environ.get("SPACEMPC_CACHE_DIR")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "spacempc"
+    """Root of the kernel cache: ``$SPACEMPC_CACHE_DIR``, else ``$XDG_CACHE_HOME/spacempc``, else
+    ``~/.cache/spacempc``."""
+    return cache_root()
 
 
 class _Printer(PythonCodePrinter):
@@ -441,20 +439,25 @@ def clear_memory_cache() -> None:
 
 
 def cache_entries() -> list[tuple[str, int]]:
-    """Generated packages in :func:`cache_dir`: ``(folder name, size in bytes)``, sorted."""
+    """Cached kernel folders in :func:`cache_dir`: ``(folder name, size in bytes)``, sorted.
+
+    ``spacempc_gen_*`` are generated problem packages; ``numba_kernels_*`` hold the machine code
+    of spacempc's own kernels (:func:`spacempc._jit.njit_cached`), one folder per digest of the
+    compiler flags and versions."""
     root = cache_dir()
     if not root.is_dir():
         return []
     out = []
-    for d in sorted(root.glob("spacempc_gen_*")):
+    for d in sorted([*root.glob("spacempc_gen_*"), *root.glob("numba_kernels_*")]):
         if d.is_dir():
             out.append((d.name, sum(f.stat().st_size for f in d.rglob("*") if f.is_file())))
     return out
 
 
 def clear_disk_cache() -> int:
-    """Delete every generated package in :func:`cache_dir` (they are rebuilt on demand).
-    Returns the number of packages removed. Only ``spacempc_gen_*`` folders are touched."""
+    """Delete every cached kernel folder in :func:`cache_dir` (they are rebuilt on demand).
+    Returns the number of folders removed. Only the folders :func:`cache_entries` lists are
+    touched."""
     n = 0
     for name, _ in cache_entries():
         shutil.rmtree(cache_dir() / name, ignore_errors=True)

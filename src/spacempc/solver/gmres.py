@@ -1,6 +1,7 @@
 """Matrix-free GMRES(kmax) with modified Gram–Schmidt and Givens rotations.
 
-The building blocks are compiled (numba) and problem independent: the continuation update
+The building blocks are compiled (numba, cached by :func:`spacempc._jit.njit_cached`) and
+problem independent: the continuation update
 (:mod:`spacempc.solver.core.cgmres`) drives them with its finite-difference operator, and
 :func:`gmres` drives them with any Python or dense operator (tests, users).
 
@@ -15,14 +16,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
-
-from .._jit import FASTMATH
+from .._jit import njit_cached
 
 __all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit_cached()
 def gmres_start(r, V, g):
     """``V[0] = r / ||r||``, ``g[0] = ||r||``; returns ``beta = ||r||``, or 0 when ``r`` is zero
     (the initial guess already solves the system) or not finite (nothing to iterate on)."""
@@ -40,7 +39,7 @@ def gmres_start(r, V, g):
     return beta
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit_cached()
 def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     """Orthogonalise ``w = A V[k]`` against ``V[:k+1]``, store column ``k`` of the Hessenberg
     matrix ``Hm`` already rotated into upper triangular form, update the rotated right-hand side
@@ -89,7 +88,7 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     return breakdown
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit_cached()
 def gmres_combine(V, Hm, g, m, y, out):
     """``out += V[:m]' y`` with ``y`` solving the rotated triangular system ``Hm[:m,:m] y = g[:m]``.
 
