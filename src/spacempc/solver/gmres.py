@@ -21,15 +21,57 @@ from .._jit import njit_cached
 __all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
 
 
+@njit_cached(inline="always")
+def _dot_row(w, V, j):
+    """``w . V[j]`` with eight interleaved partial sums, combined pairwise.
+
+    A single running sum is a chain of dependent fused multiply-adds, latency-bound at one term
+    per 4 cycles (fast-math ``reassoc``, which would let LLVM split it, is off: see
+    :mod:`spacempc._jit`). Eight independent sums keep the FMA units busy. The order is fixed
+    by the source, so every compile gives the same bits."""
+    n = w.shape[0]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m = n - n % 8
+    for i in range(0, m, 8):
+        s0 += w[i] * V[j, i]
+        s1 += w[i + 1] * V[j, i + 1]
+        s2 += w[i + 2] * V[j, i + 2]
+        s3 += w[i + 3] * V[j, i + 3]
+        s4 += w[i + 4] * V[j, i + 4]
+        s5 += w[i + 5] * V[j, i + 5]
+        s6 += w[i + 6] * V[j, i + 6]
+        s7 += w[i + 7] * V[j, i + 7]
+    for i in range(m, n):
+        s0 += w[i] * V[j, i]
+    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+
+@njit_cached(inline="always")
+def _sumsq(r):
+    """``r . r``, summed like :func:`_dot_row`."""
+    n = r.shape[0]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    m = n - n % 8
+    for i in range(0, m, 8):
+        s0 += r[i] * r[i]
+        s1 += r[i + 1] * r[i + 1]
+        s2 += r[i + 2] * r[i + 2]
+        s3 += r[i + 3] * r[i + 3]
+        s4 += r[i + 4] * r[i + 4]
+        s5 += r[i + 5] * r[i + 5]
+        s6 += r[i + 6] * r[i + 6]
+        s7 += r[i + 7] * r[i + 7]
+    for i in range(m, n):
+        s0 += r[i] * r[i]
+    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+
 @njit_cached()
 def gmres_start(r, V, g):
     """``V[0] = r / ||r||``, ``g[0] = ||r||``; returns ``beta = ||r||``, or 0 when ``r`` is zero
     (the initial guess already solves the system) or not finite (nothing to iterate on)."""
     n = r.shape[0]
-    s = 0.0
-    for i in range(n):
-        s += r[i] * r[i]
-    beta = math.sqrt(s)
+    beta = math.sqrt(_sumsq(r))
     if not (beta > 0.0) or not math.isfinite(beta):
         return 0.0
     inv = 1.0 / beta
@@ -50,16 +92,11 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     """
     n = w.shape[0]
     for j in range(k + 1):
-        s = 0.0
-        for i in range(n):
-            s += w[i] * V[j, i]
+        s = _dot_row(w, V, j)
         Hm[j, k] = s
         for i in range(n):
             w[i] -= s * V[j, i]
-    wn = 0.0
-    for i in range(n):
-        wn += w[i] * w[i]
-    wn = math.sqrt(wn)
+    wn = math.sqrt(_sumsq(w))
     Hm[k + 1, k] = wn
     breakdown = wn <= breakdown_tol
     if not breakdown:
