@@ -40,6 +40,46 @@ def test_borrowed_views_read_and_write_their_parent():
     assert a[2] == -1.0 and A[1, 2] == -2.0
 
 
+def test_borrowed_plane_reads_and_writes_its_slab():
+    plane = _views().plane
+
+    @njit
+    def use(C, i):
+        P = plane(C, i)
+        P[1, 2] = -5.0
+        return P.shape[0], P.shape[1], P[0, 1] + P[2, 3]
+
+    C = np.arange(2 * 3 * 4, dtype=float).reshape(2, 3, 4)
+    expected = C[1, 0, 1] + C[1, 2, 3]
+    assert use(C, 1) == (3, 4, expected)
+    assert C[1, 1, 2] == -5.0 and C[0, 1, 2] == 6.0
+
+
+def test_absmax_and_fd_step_match_the_plain_maximum():
+    """The sweeps' step scale (max |entry| over the direction's parts, NaN ignored) equals the
+    plain maximum for odd and even lengths, and fd_step scales only directions below 1."""
+    lin = smp.CGMRES(rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings(N=8)).problem.core("linear")
+    absmax, fd_step = lin.absmax, lin.fd_step
+
+    @njit
+    def scan(a, n, m):
+        return absmax(a, n, m)
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 8):
+        a = rng.normal(size=n) * 10.0 ** rng.integers(-9, 3, size=n)
+        assert scan(a, n, 0.0) == np.max(np.abs(a))
+        assert scan(a, n, 1e6) == 1e6
+        b = a.copy()
+        b[n // 2] = np.nan
+        rest = np.delete(np.abs(a), n // 2)
+        assert scan(b, n, 0.0) == (np.max(rest) if rest.size else 0.0)
+    small, zero = np.array([1e-3, -4e-3]), np.zeros(2)
+    assert fd_step(1e-8, small, zero, zero, zero, 1e-4) == 1e-8 / 4e-3
+    assert fd_step(1e-8, np.array([2.0, 0.0]), zero, zero, zero, 0.0) == 1e-8
+    assert fd_step(1e-8, zero, zero, zero, zero, 0.0) == 1e-8
+
+
 def test_borrowed_views_reject_other_arrays():
     views = _views()
     seg = views.seg

@@ -33,7 +33,7 @@ from spacempc._jit import FASTMATH
 
 from . import problem as _problem
 from .problem import NU, NUC, NW, NX, f, f_dir, hu, huu, hxhu, hxhu_dir, phix, phix_dir
-from .views import row, seg
+from .views import plane, row, seg
 
 NWS = max(NW, 1)  # keeps array shapes non-degenerate for problems without dummies/multipliers
 # H_w (dummy/multiplier rows of H_z) depends on the stage and p only: its directional derivative
@@ -88,7 +88,7 @@ def carve(W, N):
     return (FI, HXI, RU, RX, RL, HZZ, WINV, PINV, dZ, PX, tx, zx, tz, tw, Hww, S), o
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def invert_small(M, out, n):
     """``out = inv(M[:n, :n])`` by Gauss–Jordan with partial pivoting (``M`` is overwritten);
     returns ``False`` if the matrix is singular."""
@@ -123,6 +123,33 @@ def invert_small(M, out, n):
 
 
 @njit(cache=True, inline="always")
+def absmax(a, n, m):
+    """``max(m, |a_0|, ..., |a_{n-1}|)``, NaN entries ignored. ``n`` is a compile-time constant
+    at every call site (``NX``, ``NUC``), so the loop unrolls; two interleaved maxima halve the
+    chain of dependent compares. A maximum is exact, so the order never changes the value."""
+    m0 = m
+    m1 = 0.0
+    for j in range(0, n - 1, 2):
+        v0 = abs(a[j])
+        v1 = abs(a[j + 1])
+        m0 = v0 if v0 > m0 else m0
+        m1 = v1 if v1 > m1 else m1
+    if n % 2 == 1:
+        v = abs(a[n - 1])
+        m0 = v if v > m0 else m0
+    return m1 if m1 > m0 else m0
+
+
+@njit(cache=True, inline="always")
+def fd_scale(h, m):
+    """The forward-difference step for a direction whose largest entry is ``m`` (see
+    :func:`fd_step`): ``h / m`` for ``0 < m < 1``, else ``h``."""
+    if 0.0 < m < 1.0:
+        return h / m
+    return h
+
+
+@njit(cache=True, inline="always")
 def fd_step(h, a, b, c, d, s0):
     """Forward-difference step along the direction made of ``a, b, c, d`` (vectors) and ``s0``
     (a scalar): ``h / max|direction|`` for a direction whose entries are all below 1, so that
@@ -132,23 +159,15 @@ def fd_step(h, a, b, c, d, s0):
     its rounding unit at ``h <= 2e-8``, and the products were garbage. Large directions keep
     the plain step: their costate entries (~1e3) would otherwise shrink the step of the state
     and input entries below their rounding unit, and ``H`` is linear in the costates, so the
-    large step costs no truncation error there."""
-    m = abs(s0)
-    for j in range(a.shape[0]):
-        if abs(a[j]) > m:
-            m = abs(a[j])
-    for j in range(b.shape[0]):
-        if abs(b[j]) > m:
-            m = abs(b[j])
-    for j in range(c.shape[0]):
-        if abs(c[j]) > m:
-            m = abs(c[j])
-    for j in range(d.shape[0]):
-        if abs(d[j]) > m:
-            m = abs(d[j])
-    if 0.0 < m < 1.0:
-        return h / m
-    return h
+    large step costs no truncation error there.
+
+    The sweeps call :func:`fd_scale` of :func:`absmax` over just the parts a direction has
+    (the same value, without scanning zero vectors)."""
+    m = absmax(a, a.shape[0], abs(s0))
+    m = absmax(b, b.shape[0], m)
+    m = absmax(c, c.shape[0], m)
+    m = absmax(d, d.shape[0], m)
+    return fd_scale(h, m)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -190,7 +209,7 @@ def condensation(t, T, U, X, LMD, p, ws, mode, h):
     for i in range(N):
         ti = t + i * dtau
         z = seg(U, i * NUC, NUC)
-        H = HZZ[i]
+        H = plane(HZZ, i)
         if mode == 0:
             huu(ti, row(X, i), z, row(LMD, i + 1), p, H)
         else:
@@ -205,7 +224,7 @@ def condensation(t, T, U, X, LMD, p, ws, mode, h):
             for a in range(NW):
                 for b in range(NW):
                     Hww[a, b] = H[NU + a, NU + b]
-            if not invert_small(Hww, WINV[i], NW):
+            if not invert_small(Hww, plane(WINV, i), NW):
                 ok = False
         for a in range(NU):
             for b in range(NU):
@@ -214,7 +233,7 @@ def condensation(t, T, U, X, LMD, p, ws, mode, h):
                     for d in range(NW):
                         acc -= H[a, NU + c] * WINV[i, c, d] * H[NU + d, b]
                 S[a, b] = acc
-        if not invert_small(S, PINV[i], NU):
+        if not invert_small(S, plane(PINV, i), NU):
             for a in range(NU):
                 for b in range(NU):
                     PINV[i, a, b] = 1.0 if a == b else 0.0
@@ -264,7 +283,7 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
                 if mode == 0:
                     hxhu_dir(ti, row(X, i), z, row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i), zx, tx2, tz1)
                 else:
-                    e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
+                    e = fd_scale(h, absmax(row(dZ, i), NUC, absmax(row(dX, i), NX, abs(tdot))))
                     for j in range(NX):
                         tx0[j] = X[i, j] + e * dX[i, j]
                     for k in range(NUC):
@@ -286,7 +305,7 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
         if mode == 0:
             f_dir(ti, row(X, i), z, p, tdot, row(dX, i), row(dZ, i), tx1)
         else:
-            e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
+            e = fd_scale(h, absmax(row(dZ, i), NUC, absmax(row(dX, i), NX, abs(tdot))))
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
             for k in range(NUC):
@@ -302,7 +321,7 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
     if mode == 0:
         phix_dir(t + T, row(X, N), p, tdotN, row(dX, N), tx1)
     else:
-        e = fd_step(h, row(dX, N), zx, zx, zx, tdotN)
+        e = fd_scale(h, absmax(row(dX, N), NX, abs(tdotN)))
         for j in range(NX):
             tx0[j] = X[N, j] + e * dX[N, j]
         phix(t + T + e * tdotN, tx0, p, tx1)
@@ -319,7 +338,7 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, condense
         if mode == 0:
             hxhu_dir(ti, row(X, i), z, row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i), row(dL, i + 1), tx2, tz1)
         else:
-            e = fd_step(h, row(dX, i), row(dZ, i), row(dL, i + 1), zx, tdot)
+            e = fd_scale(h, absmax(row(dL, i + 1), NX, absmax(row(dZ, i), NUC, absmax(row(dX, i), NX, abs(tdot)))))
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
                 tx1[j] = LMD[i + 1, j] + e * dL[i + 1, j]
@@ -413,7 +432,7 @@ def sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, d
         if exact:
             f_dir(ti, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), row(dZ, i), tx1)
         else:
-            e = fd_step(h, row(dX, i), row(dZ, i), zx, zx, tdot)
+            e = fd_scale(h, absmax(row(dZ, i), NUC, absmax(row(dX, i), NX, abs(tdot))))
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
             for k in range(NUC):
@@ -428,7 +447,7 @@ def sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, d
     if exact:
         phix_dir(t + T, row(X, N), p, tdotN, row(dX, N), tx1)
     else:
-        e = fd_step(h, row(dX, N), zx, zx, zx, tdotN)
+        e = fd_scale(h, absmax(row(dX, N), NX, abs(tdotN)))
         for j in range(NX):
             tx0[j] = X[N, j] + e * dX[N, j]
         phix(t + T + e * tdotN, tx0, p, tx1)
@@ -444,7 +463,7 @@ def sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, d
             hxhu_dir(ti, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, tdot, row(dX, i), row(dZ, i),
                      row(dL, i + 1), tx2, tz1)
         else:
-            e = fd_step(h, row(dX, i), row(dZ, i), row(dL, i + 1), zx, tdot)
+            e = fd_scale(h, absmax(row(dL, i + 1), NX, absmax(row(dZ, i), NUC, absmax(row(dX, i), NX, abs(tdot)))))
             for j in range(NX):
                 tx0[j] = X[i, j] + e * dX[i, j]
                 tx1[j] = LMD[i + 1, j] + e * dL[i + 1, j]

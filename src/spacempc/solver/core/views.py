@@ -6,7 +6,7 @@ operations (``NRT_incref``/``NRT_decref``), and in the stage loops of the sweeps
 kernels of the 1-D models are a handful of flops, they took about a third of the compiled time
 of a multiple-shooting update (profiled with ``perf``).
 
-:func:`seg` and :func:`row` build the same views without a memory block (``meminfo`` is null),
+:func:`seg`, :func:`row` and :func:`plane` build the same views without a memory block (``meminfo`` is null),
 so numba's reference counting sees nothing to count and skips them (a null check, no atomic).
 They *borrow* the parent's memory: a borrowed view must not outlive its parent, must not be
 returned, stored or passed out of compiled code. Every use here is an argument of a kernel call
@@ -73,6 +73,23 @@ def row(typingctx, A, i):
         ncol = builder.extract_value(base.shape, 1)
         start = builder.mul(args[1], ncol)
         return _borrowed(context, builder, base, start, ncol)
+
+    return sig, codegen
+
+
+@intrinsic
+def plane(typingctx, A, i):
+    """Slab ``A[i]`` of a 3-D C-contiguous float64 array (a 2-D matrix), borrowed (no bounds
+    check, no reference count)."""
+    _check(A, 3, "plane")
+    sig = _MAT(A, types.intp)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        n1 = builder.extract_value(base.shape, 1)
+        n2 = builder.extract_value(base.shape, 2)
+        start = builder.mul(args[1], builder.mul(n1, n2))
+        return _borrowed_nd(context, builder, base, start, [n1, n2])
 
     return sig, codegen
 
