@@ -1,0 +1,189 @@
+"""Where one C/GMRES update goes: CPU time of its compiled pieces, per variant, in one process.
+
+For a scenario (ideal actuators, the RK4 plant) each variant runs 300 closed-loop samples to
+reach a realistic state; then the pieces of its compiled update are timed in compiled loops
+(``time.thread_time``, median of 7 repeats of ``--reps`` calls):
+
+* ``update``: the whole compiled update (``step_fd``, ``step_single_exact`` or
+  ``step_multiple``) on copies of the same state, the copying subtracted;
+* ``F``: one single-shooting evaluation of the optimality function (forward and backward sweep);
+* ``arnoldi x kmax``: ``gmres_start`` and ``kmax`` Arnoldi steps with Givens rotations on vectors
+  of the variant's Krylov size (``N * nuc`` single shooting, ``N * nu`` multiple shooting);
+* multiple shooting only: ``base_values`` (``f``, ``H_x``, ``H_z`` and the residuals at the base
+  point), ``condensation`` (per stage ``H_zz``, ``inv(H_ww)`` and the preconditioner), one
+  condensed ``sweep`` (``kmax + 2`` of them per update) and the preconditioned ``krylov`` solve.
+
+The machine's timing is noisy and, on a shared VM, bimodal from one process to the next: run it
+two or three times and compare processes, not single numbers. Not a timed test: it measures.
+
+Run: ``python benchmarks/profile_update.py --scenario direct --N 50``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+from numba import njit
+
+import spacempc as smp
+from spacempc import scenario as sc
+from spacempc.solver.gmres import arnoldi_givens, gmres_start
+
+VARIANTS = ["single/fd", "single/exact", "multiple/fd", "multiple/exact"]
+
+
+def _build(name, variant, N, warm=300):
+    shoot, der = variant.split("/")
+    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal",
+                       f"solver.N={N}"])
+    ocp = sc.build_ocp(s)
+    ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
+    plant = smp.RK4Plant(ocp)
+    x = np.array(s.task.x0, dtype=float)
+    ctrl.init(0.0, x)
+    for k in range(warm):
+        u = ctrl.update(k * ctrl.dt, x)
+        x = plant.step(k * ctrl.dt, x, u[None, :], ctrl.dt)
+    return ctrl, x, warm * ctrl.dt
+
+
+def _median_us(fn, reps, *args):
+    fn(1, *args)
+    out = []
+    for _ in range(7):
+        t0 = time.thread_time()
+        fn(reps, *args)
+        out.append((time.thread_time() - t0) / reps)
+    return 1e6 * float(np.median(out))
+
+
+def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> dict:
+    """CPU microseconds per call of each piece of ``variant``'s update (see the module notes)."""
+    ctrl, x, t = _build(name, variant, N)
+    core = ctrl._core
+    pkg = core.__name__.rsplit(".", 1)[0]
+    lin, sh = sys.modules[pkg + ".linear"], sys.modules[pkg + ".shooting"]
+    S, p = ctrl._S, ctrl.p
+    U0, dU0, X0, L0 = ctrl.U.copy(), ctrl.dU.copy(), ctrl.X.copy(), ctrl.LMD.copy()
+    multiple = variant.startswith("multiple")
+    mode = ctrl._mode if multiple else 0
+    kind = 2 if multiple else (0 if variant.endswith("fd") else 1)
+    nuc, nu, nx, kmax = ctrl.nuc, ctrl.nu, ctrl.nx, ctrl.kmax
+    step_fd, step_se, step_m, scratch = core.step_fd, core.step_single_exact, core.step_multiple, core.scratch
+    hl, hr = core.horizon_length, core.horizon_rate
+    carve, base_values, condensation = lin.carve, lin.base_values, lin.condensation
+    csweep, kcond, F, fprob = core.condensed_sweep, core.krylov_condensed, sh.F, sys.modules[pkg + ".problem"].f
+    gstart, arnoldi = gmres_start, arnoldi_givens
+
+    @njit
+    def run_update(n, copy_only, t, x, U0, dU0, X0, L0, S, p, mode, kind):
+        U, dU, X, L = U0.copy(), dU0.copy(), X0.copy(), L0.copy()
+        for _ in range(n):
+            U[:] = U0
+            dU[:] = dU0
+            X[:, :] = X0
+            L[:, :] = L0
+            if copy_only:
+                continue
+            if kind == 0:
+                step_fd(t, x, U, dU, p, S)
+            elif kind == 1:
+                step_se(t, x, U, dU, p, S)
+            else:
+                step_m(t, x, U, dU, p, S, X, L, mode)
+
+    @njit
+    def run_F(n, t, x, U0, S, p):
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U0.shape[0] // nuc)
+        T = hl(t, cfg[0], cfg[1])
+        for _ in range(n):
+            F(U0, x, t, T, p, X, LMD, xs[2], vecs[0])
+
+    nk = N * (nu if multiple else nuc)
+
+    @njit
+    def run_arnoldi(n, U0, S):
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U0.shape[0] // nuc)
+        r = np.sin(np.arange(nk) + 1.0)
+        w = np.empty(nk)
+        for _ in range(n):
+            gstart(r, V, small[2])
+            for k in range(kmax):
+                for i in range(nk):
+                    w[i] = r[i] * (k + 1.0) + V[k, i]
+                arnoldi(V, Hm, small[0], small[1], small[2], k, w, 0.0)
+
+    out = {"update": _median_us(run_update, reps, False, t, x, U0, dU0, X0, L0, S, p, mode, kind)
+           - _median_us(run_update, reps, True, t, x, U0, dU0, X0, L0, S, p, mode, kind),
+           "sizes": f"nx {nx}, nuc {nuc}, nu {nu}, N {N}, kmax {kmax}"}
+    if not pieces:
+        return out
+    out["F"] = _median_us(run_F, reps, t, x, U0, S, p)
+    out[f"arnoldi x {kmax}"] = _median_us(run_arnoldi, reps, U0, S)
+    if multiple:
+        @njit
+        def run_piece(n, what, t, x, U0, dU0, X0, L0, S, p, mode):
+            Nn = U0.shape[0] // nuc
+            cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W = scratch(S, Nn)
+            h, zeta = cfg[2], cfg[3]
+            ws, _ = carve(W, Nn)
+            T, Tdot = hl(t, cfg[0], cfg[1]), hr(t, cfg[0], cfg[1])
+            X, L, U = X0.copy(), L0.copy(), U0.copy()
+            base_values(t, T, U, X, L, p, ws, True)
+            condensation(t, T, U, X, L, p, ws, mode, h)
+            dx0, zero = xs[0], xs[1]
+            fprob(t, x, U[0:nuc], p, dx0)
+            zero[:] = 0.0
+            m = Nn * nu
+            du, r, w = vecs[3][:m], vecs[1][:m], vecs[4][:m]
+            for i in range(Nn):
+                for k in range(nu):
+                    du[i * nu + k] = dU0[i * nuc + k]
+            csweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, L, p, ws, mode, h, D, r)
+            r0, du0 = -r, du.copy()
+            for _ in range(n):
+                if what == 0:
+                    base_values(t, T, U, X, L, p, ws, True)
+                elif what == 1:
+                    condensation(t, T, U, X, L, p, ws, mode, h)
+                elif what == 2:
+                    csweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, L, p, ws, mode, h, D, w)
+                else:
+                    r[:] = r0
+                    du[:] = du0
+                    if what == 3:
+                        kcond(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, L, p, mode, h, D, cfg[5])
+
+        for i, key in enumerate(["base_values", "condensation", "sweep", "krylov"]):
+            out[key] = _median_us(run_piece, reps, i, t, x, U0, dU0, X0, L0, S, p, mode)
+        out["krylov"] -= _median_us(run_piece, reps, 4, t, x, U0, dU0, X0, L0, S, p, mode)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="direct")
+    ap.add_argument("--N", type=int, default=50)
+    ap.add_argument("--reps", type=int, default=2000, help="calls per timed repeat (default 2000)")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--update-only", action="store_true", help="time only the whole compiled update")
+    a = ap.parse_args(argv)
+    rows = {v: profile(a.scenario, v, a.N, a.reps, not a.update_only) for v in a.variants.split(",")}
+    keys = [k for k in dict.fromkeys(k for r in rows.values() for k in r) if k != "sizes"]
+    first = next(iter(rows.values()))
+    print(f"Scenario {a.scenario} ({first['sizes'].split(', nu ')[0]}), N = {a.N}; CPU µs per call, median of 7 "
+          f"repeats of {a.reps} calls; ratio = update / single/fd's.\n")
+    print("| variant | " + " | ".join(keys) + " | ratio |")
+    print("|---|" + "---|" * (len(keys) + 1))
+    base = rows.get("single/fd", first)["update"]
+    for v, r in rows.items():
+        cells = [f"{r[k]:.2f}" if k in r else "" for k in keys]
+        print(f"| {v} | " + " | ".join(cells) + f" | {r['update'] / base:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
