@@ -19,10 +19,11 @@ Kernels generated for a problem live in a package whose folder name hashes the p
 generator, the solver core, these flags and the numba version (:mod:`spacempc.codegen`).
 The few kernels defined in spacempc's own modules (:mod:`spacempc.solver.gmres`) are compiled
 by :func:`njit_cached`, which caches them in :func:`kernel_cache_dir`, a folder of the same
-cache root named by :data:`KERNEL_DIGEST`. numba itself invalidates a cached function only when
-*its own* source file changes, so with its default in-tree ``__pycache__`` a checkout whose flags
-changed here (or whose numba or Python changed under the same files) loaded machine code compiled
-under the old flags, and computed different bits (``tests/test_reproducible.py``).
+cache root named by :data:`KERNEL_DIGEST` (it covers :data:`KERNEL_SOURCES`). numba itself
+invalidates a cached function only when *its own* source file changes, so with its default
+in-tree ``__pycache__`` a checkout whose flags changed here (or whose numba or Python changed
+under the same files) loaded machine code compiled under the old flags, and computed different
+bits (``tests/test_reproducible.py``).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pathlib import Path
 
 FASTMATH = {"contract", "arcp", "nsz", "afn"}
 
-__all__ = ["FASTMATH", "KERNEL_DIGEST", "cache_root", "kernel_cache_dir", "njit_cached"]
+__all__ = ["FASTMATH", "KERNEL_DIGEST", "KERNEL_SOURCES", "cache_root", "kernel_cache_dir", "njit_cached"]
 
 
 def cache_root() -> Path:
@@ -47,14 +48,21 @@ def cache_root() -> Path:
     return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "spacempc"
 
 
+#: Sources that the :func:`njit_cached` kernels compile in besides their own file (numba checks
+#: only that one): these flags and the borrowed views GMRES reads its Krylov rows through.
+KERNEL_SOURCES = ("_jit.py", "solver/core/views.py")
+
+
 def _kernel_digest() -> str:
     """Hash of everything that shapes the machine code of the package-level kernels beyond their
-    own source file: these flags (this file), numba, llvmlite and the Python build."""
+    own source file: :data:`KERNEL_SOURCES`, numba, llvmlite and the Python build."""
     import llvmlite
     import numba
 
-    h = hashlib.sha256(Path(__file__).read_bytes())
-    h.update(repr(sorted(FASTMATH)).encode())
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for rel in KERNEL_SOURCES:
+        h.update((here / rel).read_bytes())
     for part in (numba.__version__, llvmlite.__version__, sys.version):
         h.update(part.encode())
     return h.hexdigest()[:12]

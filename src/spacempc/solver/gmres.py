@@ -1,9 +1,9 @@
 """Matrix-free GMRES(kmax) with modified Gram–Schmidt and Givens rotations.
 
 The building blocks are compiled (numba, cached by :func:`spacempc._jit.njit_cached`) and
-problem independent: the continuation update
-(:mod:`spacempc.solver.core.cgmres`) drives them with its finite-difference operator, and
-:func:`gmres` drives them with any Python or dense operator (tests, users).
+problem independent: the continuation update (:mod:`spacempc.solver.core.cgmres`) drives them
+with its finite-difference operator, and :func:`gmres` drives them with any Python or dense
+operator (tests, users). Dot products borrow the Krylov rows (:func:`.core.views.row`).
 
 Happy breakdown: when the Krylov space becomes invariant (``||w|| <= breakdown_tol * beta``)
 the current iterate is already the exact solution in that space; iteration stops there without
@@ -16,53 +16,35 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .._jit import njit_cached
+from .core.views import row
 
 __all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
 
 
 @njit_cached(inline="always")
-def _dot_row(w, V, j):
-    """``w . V[j]`` with eight interleaved partial sums, combined pairwise.
+def _dot(a, b):
+    """``a . b`` with eight interleaved partial sums, combined pairwise.
 
     A single running sum is a chain of dependent fused multiply-adds, latency-bound at one term
     per 4 cycles (fast-math ``reassoc``, which would let LLVM split it, is off: see
     :mod:`spacempc._jit`). Eight independent sums keep the FMA units busy. The order is fixed
     by the source, so every compile gives the same bits."""
-    n = w.shape[0]
+    n = a.shape[0]
     s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
     m = n - n % 8
     for i in range(0, m, 8):
-        s0 += w[i] * V[j, i]
-        s1 += w[i + 1] * V[j, i + 1]
-        s2 += w[i + 2] * V[j, i + 2]
-        s3 += w[i + 3] * V[j, i + 3]
-        s4 += w[i + 4] * V[j, i + 4]
-        s5 += w[i + 5] * V[j, i + 5]
-        s6 += w[i + 6] * V[j, i + 6]
-        s7 += w[i + 7] * V[j, i + 7]
+        s0 += a[i] * b[i]
+        s1 += a[i + 1] * b[i + 1]
+        s2 += a[i + 2] * b[i + 2]
+        s3 += a[i + 3] * b[i + 3]
+        s4 += a[i + 4] * b[i + 4]
+        s5 += a[i + 5] * b[i + 5]
+        s6 += a[i + 6] * b[i + 6]
+        s7 += a[i + 7] * b[i + 7]
     for i in range(m, n):
-        s0 += w[i] * V[j, i]
-    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
-
-
-@njit_cached(inline="always")
-def _sumsq(r):
-    """``r . r``, summed like :func:`_dot_row`."""
-    n = r.shape[0]
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-    m = n - n % 8
-    for i in range(0, m, 8):
-        s0 += r[i] * r[i]
-        s1 += r[i + 1] * r[i + 1]
-        s2 += r[i + 2] * r[i + 2]
-        s3 += r[i + 3] * r[i + 3]
-        s4 += r[i + 4] * r[i + 4]
-        s5 += r[i + 5] * r[i + 5]
-        s6 += r[i + 6] * r[i + 6]
-        s7 += r[i + 7] * r[i + 7]
-    for i in range(m, n):
-        s0 += r[i] * r[i]
+        s0 += a[i] * b[i]
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
 
 
@@ -71,7 +53,7 @@ def gmres_start(r, V, g):
     """``V[0] = r / ||r||``, ``g[0] = ||r||``; returns ``beta = ||r||``, or 0 when ``r`` is zero
     (the initial guess already solves the system) or not finite (nothing to iterate on)."""
     n = r.shape[0]
-    beta = math.sqrt(_sumsq(r))
+    beta = math.sqrt(_dot(r, r))
     if not (beta > 0.0) or not math.isfinite(beta):
         return 0.0
     inv = 1.0 / beta
@@ -92,11 +74,11 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     """
     n = w.shape[0]
     for j in range(k + 1):
-        s = _dot_row(w, V, j)
+        s = _dot(w, row(V, j))
         Hm[j, k] = s
         for i in range(n):
             w[i] -= s * V[j, i]
-    wn = math.sqrt(_sumsq(w))
+    wn = math.sqrt(_dot(w, w))
     Hm[k + 1, k] = wn
     breakdown = wn <= breakdown_tol
     if not breakdown:

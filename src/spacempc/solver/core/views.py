@@ -6,8 +6,9 @@ operations (``NRT_incref``/``NRT_decref``), and in the stage loops of the sweeps
 kernels of the 1-D models are a handful of flops, they took about a third of the compiled time
 of a multiple-shooting update (profiled with ``perf``).
 
-:func:`seg`, :func:`row` and :func:`plane` build the same views without a memory block (``meminfo`` is null),
-so numba's reference counting sees nothing to count and skips them (a null check, no atomic).
+:func:`seg`, :func:`row` and :func:`plane` build the same views without a memory block (``meminfo``
+is null), so numba's reference counting sees nothing to count and skips them (a null check, no
+atomic).
 They *borrow* the parent's memory: a borrowed view must not outlive its parent, must not be
 returned, stored or passed out of compiled code. Every use here is an argument of a kernel call
 inside the loop that created it, with the parent an argument of the enclosing function, so the
