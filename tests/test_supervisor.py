@@ -263,3 +263,114 @@ def test_scenario_key_reinit_solve_reaches_the_supervisor():
         sup._reinitialise(0.0, np.zeros(inner.nx))
         assert calls == [expect]
     assert config.load("planar_cooperative").supervisor.reinit_solve is False
+
+
+# ----------------------------------------------------------------------------------------------
+# The fast path (controllers with update_checks_state, CGMRES) against the general path
+# ----------------------------------------------------------------------------------------------
+
+
+class Checked:
+    """A scripted controller keeping the fast path's contract: plain UpdateStats, a fresh float
+    (nu,) array, ValueError for a non-finite x before anything changes."""
+
+    update_checks_state = True
+    nx, nu, dt = 2, 2, 0.01
+
+    def __init__(self, script):
+        from spacempc.solver.base import UpdateStats
+
+        self.script, self.calls, self.inits = list(script), 0, 0
+        self.stats = UpdateStats()
+        self.U = np.zeros(4)
+
+    def init(self, t, x):
+        self.inits += 1
+        if self.script and self.script[0] == "init-fails" and self.inits > 1:
+            self.script.pop(0)
+            raise RuntimeError("Newton did not converge")
+
+    def update(self, t, x):
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x: expected a finite state")
+        what = self.script.pop(0) if self.script else "ok"
+        self.calls += 1
+        st = self.stats
+        st.residual, st.iterations, st.status = 0.1, 3, "ok"
+        st.solution_max, st.costate_max, st.dummy_maxima_fraction = 1.0, 2.0, 0.0
+        if what == "raise":
+            raise FloatingPointError("overflow")
+        u = np.array([float(self.calls), -1.0])
+        if what == "nan-u":
+            u[0] = np.nan
+        if what == "big-u":
+            u[1] = 1e12
+        if what == "big-U":
+            st.solution_max = 1e12
+        if what == "nan-U":
+            st.solution_max = float("nan")
+        if what == "big-lmd":
+            st.costate_max = float("inf")
+        if what == "residual":
+            st.residual = 1e9
+        if what == "nan-residual":
+            st.residual = float("nan")
+        if what == "warn":
+            st.residual = 5.0
+        if what == "status":
+            st.status = "failed"
+        if what == "spurious":
+            st.dummy_maxima_fraction = 0.9
+        return u
+
+
+SCRIPTS = {
+    "each failure": ["ok", "raise", "ok", "nan-u", "ok", "big-u", "big-U", "ok", "nan-U", "big-lmd", "ok",
+                     "residual", "nan-residual", "ok", "status", "ok", "warn", "ok"],
+    "spurious branch": ["spurious"] * 7 + ["ok"] + ["spurious"] * 9 + ["ok", "ok"],
+    "failed re-initialisations": ["ok", "init-fails", "raise"] + ["ok"] * 3,
+}
+
+
+@pytest.mark.parametrize("policy", ["off", "hold"])
+@pytest.mark.parametrize("script", sorted(SCRIPTS))
+def test_fast_path_decides_exactly_as_the_general_path(script, policy):
+    """The same script through the inlined checks and through the general ones: the same input,
+    status, reason, fallback and counters every update, and the same event log (non-finite
+    measurements and times included)."""
+    xs = [np.zeros(2)] * 4 + [np.array([np.nan, 0.0]), np.array([0.0, np.inf])] + [np.zeros(2)] * 14
+    ts = [0.01 * k for k in range(len(xs))]
+    ts[8] = float("nan")
+    runs = []
+    for fast in (True, False):
+        ctrl = Checked(SCRIPTS[script])
+        sup = Supervisor(ctrl, policy=policy, residual_warn=1.0, residual_limit=10.0, curvature_patience=3,
+                         hold_max_samples=2)
+        assert sup._fast
+        sup._fast = fast
+        sup.init(0.0, np.zeros(2))
+        seen = []
+        for t, x in zip(ts, xs):
+            u = sup.update(t, x)
+            st = sup.stats
+            seen.append((u.tolist(), st.status, st.reason, st.fallback, st.reinitialised, dict(st.counts),
+                         None if st.residual != st.residual else st.residual, st.iterations))
+        runs.append((seen, [(None if e[0] != e[0] else e[0],) + e[1:] for e in sup.events], ctrl.calls, ctrl.inits))
+    assert runs[0] == runs[1]
+    statuses = {s[1] for s in runs[0][0]}
+    assert statuses == {"ok", "degraded", "failed"}
+
+
+def test_cgmres_takes_the_fast_path_and_a_nan_state_is_a_measurement_failure():
+    b = _direct(duration=0.05)
+    sup = b.controller
+    assert sup._fast  # CGMRES keeps the contract
+    sup.init(0.0, b.x0)
+    sup.update(0.0, b.x0)
+    U = sup.controller.U.copy()
+    u = sup.update(0.01, np.array([np.nan, 0.0]))
+    assert sup.stats.status == "failed" and "non-finite measurement" in sup.stats.reason
+    assert np.all(u == 0.0) and not sup.stats.reinitialised
+    np.testing.assert_array_equal(sup.controller.U, U)  # the solution was not touched
+    sup.update(0.02, b.x0)
+    assert sup.stats.status == "ok"

@@ -82,6 +82,11 @@ class CGMRES(NMPCController):
     (2,)
     """
 
+    #: :class:`~spacempc.solver.supervisor.Supervisor` contract: ``update`` rejects a non-finite
+    #: state with ``ValueError`` before changing anything (its compiled kernels check ``x``) and
+    #: returns a fresh ``float64`` ``(nu,)`` array, so the supervisor need not scan ``x`` first.
+    update_checks_state = True
+
     def __init__(self, problem, horizon: Horizon, settings: SolverSettings | None = None, params: dict | None = None):
         super().__init__(problem, horizon, settings, params)
         settings = self.settings
@@ -357,15 +362,22 @@ class CGMRES(NMPCController):
             untouched).
         """
         tic = time.perf_counter()
-        x = np.asarray(x, dtype=np.float64)
+        x = np.array(x, dtype=np.float64)  # a copy: kept as the last state, never the caller's array
         if x.shape != (self.nx,):
             self._check_x(x)
-        u = None if self._advanced else self.U[: self.nu].copy()  # u_0 of U(t), before the advance
-        res, k, umax, lmax, cmin, cfrac = self._step(float(t), x, self.U, self.dU, self.X, self.LMD)
+        U = self.U
+        u = None if self._advanced else U[: self.nu].copy()  # u_0 of U(t), before the advance
+        if self._multiple:
+            res, k, umax, lmax, cmin, cfrac = self._core.step_multiple(
+                float(t), x, U, self.dU, self.p, self._S, self.X, self.LMD, self._mode)
+        elif self._variant == "fd":
+            res, k, umax, lmax, cmin, cfrac = self._core.step_fd(float(t), x, U, self.dU, self.p, self._S)
+        else:
+            res, k, umax, lmax, cmin, cfrac = self._core.step_single_exact(float(t), x, U, self.dU, self.p, self._S)
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
         if self._advanced:
-            u = self.U[: self.nu].copy()  # u_0 of U(t + dt)
+            u = U[: self.nu].copy()  # u_0 of U(t + dt)
         self._t_last, self._x_last = t, x
         st = self.stats
         st.residual = res

@@ -15,6 +15,12 @@ Per update it checks
 * the residual ``controller.stats.residual`` (when reported): finite, ``<= residual_limit``;
 * the controller's own ``stats.status`` is not ``"failed"``, and ``update`` raised nothing.
 
+A controller class with ``update_checks_state = True`` (:class:`~spacempc.solver.CGMRES`)
+promises that its ``update`` rejects a non-finite ``x`` by raising ``ValueError`` before it
+changes anything, and returns a fresh ``float64`` array of shape ``(nu,)``. The supervisor then
+passes ``x`` straight to it and scans ``x`` only when the update raised (the same statuses and
+reasons, about a microsecond less per update).
+
 Status of an update (``stats.status``)
 --------------------------------------
 ``"ok"``
@@ -109,8 +115,14 @@ def _positive(value, name: str, allow_none: bool = False) -> float | None:
 def _within(a: np.ndarray, limit: float) -> bool:
     """Every entry finite and ``|a_i| <= limit``; a plain loop, cheaper than numpy's ufuncs for
     the few entries of a state or an input (this runs every sample)."""
+    if limit == math.inf:
+        for v in a.tolist():
+            if v - v != 0.0:  # nan or +-inf
+                return False
+        return True
+    lo = -limit
     for v in a.tolist():
-        if not abs(v) <= limit or v != v or abs(v) == math.inf:
+        if not lo <= v <= limit:  # False for nan too
             return False
     return True
 
@@ -217,6 +229,9 @@ class Supervisor:
         self._last_good = np.zeros(self.nu)
         self._n_fail_run = 0
         self._need_reinit = False
+        # a controller whose update checks the state itself (finite, or ValueError with nothing
+        # changed) and returns a fresh float (nu,) array: CGMRES (see the module docstring)
+        self._fast = getattr(type(controller), "update_checks_state", False) is True
 
     # -- the controller interface -----------------------------------------------------------
     @property
@@ -264,7 +279,46 @@ class Supervisor:
         st = self.stats
         st.reinitialised = False
         t = float(t)
-        if not (math.isfinite(t) and _within(x, math.inf)):
+        if self._fast and not self._need_reinit and t - t == 0.0:  # t finite
+            # the library's controller checks x itself, in its compiled update, before touching
+            # anything (a non-finite x raises ValueError there), returns a fresh (nu,) float
+            # array and reports plain UpdateStats: the checks of _check, inlined
+            ctrl = self.controller
+            try:
+                u = ctrl.update(t, x)
+            except Exception as e:
+                if not _within(x, math.inf):
+                    u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
+                    st.update_time_s = time.perf_counter() - tic
+                    return u
+                u, reason = None, f"update raised {type(e).__name__}: {e}"
+            else:
+                inner = ctrl.stats
+                res = inner.residual
+                lim = self.value_limit
+                st.residual = res
+                st.iterations = inner.iterations
+                spurious = inner.dummy_maxima_fraction >= self.curvature_fraction  # False for nan
+                if (res <= self.residual_limit and _within(u, lim) and inner.solution_max <= lim
+                        and (inner.costate_max <= lim or not self.check_costates)
+                        and inner.status != "failed"
+                        and not (self.check_curvature and spurious
+                                 and self._neg_curvature_run + 1 >= self.curvature_patience)
+                        and (self.residual_warn is None or not res > self.residual_warn)):
+                    # healthy (every comparison above is False for nan): accept, as _check,
+                    # _settle and _accept do
+                    if self.check_curvature:
+                        self._neg_curvature_run = self._neg_curvature_run + 1 if spurious else 0
+                    st.status, st.reason, st.fallback = "ok", "", False
+                    st.counts["ok"] += 1
+                    if self.policy == "hold":
+                        self._last_good = u.copy()
+                    self._n_fail_run = 0
+                    st.update_time_s = time.perf_counter() - tic
+                    return u
+                u, reason = self._check(u, inner, True)
+            u = self._settle(t, x, u, reason)
+        elif not (math.isfinite(t) and _within(x, math.inf)):
             u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
         else:
             u = None
@@ -273,39 +327,50 @@ class Supervisor:
                 u, reason = self._try_update(t, x)
             else:
                 reason = "still recovering from an earlier failure"
-            if u is None and self.reinit:
-                first = reason
-                ok, why = self._reinitialise(t, x)
-                if ok:
-                    u, reason = self._try_update(t, x)
-                    if u is not None:
-                        u = self._accept(u, "degraded", f"recovered by re-initialisation after: {first}")
-                else:
-                    reason = f"{first}; re-initialisation failed: {why}"
-            elif u is not None:
-                res = st.residual
-                if self.residual_warn is not None and math.isfinite(res) and res > self.residual_warn:
-                    u = self._accept(u, "degraded", f"residual {res:.3g} > residual_warn {self.residual_warn:g}")
-                else:
-                    u = self._accept(u, "ok", "")
-            if u is None:
-                u = self._fail(t, reason, reinit=True)
-            elif st.status != "ok":
-                self.events.append((t, st.status, st.reason))
+            u = self._settle(t, x, u, reason)
         st.update_time_s = time.perf_counter() - tic
         return u
 
     # -- internals --------------------------------------------------------------------------
+    def _settle(self, t: float, x: np.ndarray, u, reason: str) -> np.ndarray:
+        """After the inner update: accept ``u``, or re-initialise and retry, or fall back."""
+        st = self.stats
+        if u is None and self.reinit:
+            first = reason
+            ok, why = self._reinitialise(t, x)
+            if ok:
+                u, reason = self._try_update(t, x)
+                if u is not None:
+                    u = self._accept(u, "degraded", f"recovered by re-initialisation after: {first}")
+            else:
+                reason = f"{first}; re-initialisation failed: {why}"
+        elif u is not None:
+            res = st.residual
+            if self.residual_warn is not None and math.isfinite(res) and res > self.residual_warn:
+                u = self._accept(u, "degraded", f"residual {res:.3g} > residual_warn {self.residual_warn:g}")
+            else:
+                u = self._accept(u, "ok", "")
+        if u is None:
+            u = self._fail(t, reason, reinit=True)
+        elif st.status != "ok":
+            self.events.append((t, st.status, st.reason))
+        return u
+
     def _try_update(self, t: float, x: np.ndarray):
         """One inner update; (u, "") if healthy, else (None, reason)."""
-        st = self.stats
         ctrl = self.controller
         try:
             u = np.asarray(ctrl.update(t, x.copy()), dtype=float).reshape(-1)
         except Exception as e:  # any controller: a raising update is a failed update
             return None, f"update raised {type(e).__name__}: {e}"
         inner = getattr(ctrl, "stats", None)
-        plain = type(inner) is UpdateStats  # the library's controllers: plain attribute reads
+        return self._check(u, inner, type(inner) is UpdateStats)
+
+    def _check(self, u: np.ndarray, inner, plain: bool):
+        """The health checks of one inner update's ``u`` and ``stats`` (``plain``: a
+        :class:`UpdateStats`, read as plain attributes); (u, "") if healthy, else (None, reason)."""
+        st = self.stats
+        ctrl = self.controller
         if plain:
             vals = (inner.residual, inner.iterations, inner.solution_max, inner.costate_max)
             if None in vals:
@@ -395,7 +460,8 @@ class Supervisor:
         st = self.stats
         st.status, st.reason, st.fallback = status, reason, False
         st.counts[status] += 1
-        self._last_good = u.copy()
+        if self.policy == "hold":  # the only reader of the last good input
+            self._last_good = u.copy()
         self._n_fail_run = 0
         return u
 
