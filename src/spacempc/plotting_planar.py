@@ -101,6 +101,11 @@ def plot_path(result, every_s: float | None = None) -> Figure:
     return fig
 
 
+def _deg_label(name: str) -> str:
+    """``body_theta_rad`` -> ``body_theta (deg)``: the legend of a curve drawn in degrees."""
+    return (name[: -len("_rad")] if name.endswith("_rad") else name) + " (deg)"
+
+
 def plot_angles(result) -> Figure:
     """Attitudes and joint angles (deg) against time; the dashed line is the body's target."""
     tt, xx = result.x_with_final()
@@ -108,15 +113,15 @@ def plot_angles(result) -> Figure:
     att = [i for i, n in enumerate(names) if n.endswith("_theta_rad")]
     joints = [i for i, n in enumerate(names) if n.endswith("_rad") and "_q" in n]
     fig, axes = _fig(2 if joints else 1, figsize=(7.0, 6.0 if joints else 3.5))
-    for i in att:
-        axes[0].plot(tt, np.degrees(xx[:, i]), label=names[i])
+    for i in att:  # plotted in deg: the legend names the coordinate, not the column's rad
+        axes[0].plot(tt, np.degrees(xx[:, i]), label=_deg_label(names[i]))
     xt = result.meta.get("x_target")
     if xt is not None and xt[2] is not None:
         axes[0].axhline(np.degrees(xt[2]), color="C0", ls="--", lw=0.8)
     axes[0].set_ylabel("attitude (deg)")
     axes[0].set_title(_title(result, "attitudes" + (" and joint angles" if joints else "")))
     for i in joints:
-        axes[-1].plot(tt, np.degrees(xx[:, i]), label=names[i])
+        axes[-1].plot(tt, np.degrees(xx[:, i]), label=_deg_label(names[i]))
     if joints:
         axes[-1].set_ylabel("joint angle from the elbow pose (deg)")
     for ax in axes:
