@@ -110,7 +110,7 @@ def test_cooperative_keepout_by_barrier_or_slack():
     with pytest.raises(ValueError, match="keepout_method"):
         planar_cooperative(keepout_method="penalty")
     s = config.load("planar_cooperative")
-    assert s.model.keepout_method == "barrier" and s.model.keepout_barrier_weight == 200.0
+    assert s.model.keepout_method == "barrier" and s.model.keepout_barrier_weight == 100.0
 
 
 # ------------------------------------------------------------------------------------------------
