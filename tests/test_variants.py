@@ -155,3 +155,20 @@ def test_start_exactly_at_the_box_centres_does_not_stall(shooting, derivatives):
         c.update(k * c.dt, x)
     assert np.abs(c.stages[0, :2] - z[:2]).max() > 10.0  # moved off the centres (25 N, -25 N)
     assert c.residual(3.0, x) < 1e-2 * r0
+
+
+@pytest.mark.parametrize("shooting,derivatives", [("multiple", "fd"), ("multiple", "exact")])
+def test_update_keeps_its_own_copy_of_the_state(shooting, derivatives):
+    """The last state is the controller's copy: a caller that reuses its buffer after update does
+    not change what set_grid resynchronises multiple shooting from."""
+    a, b = _ctrl(rigid_body(), shooting, derivatives), _ctrl(rigid_body(), shooting, derivatives)
+    for c in (a, b):
+        c.init(0.0, np.array([1.0, 0.0]))
+    buf = np.array([1.0, 0.0])
+    a.update(0.01, buf)
+    b.update(0.01, np.array([1.0, 0.0]))
+    buf[:] = [7.0, -3.0]  # the caller reuses its buffer for the next measurement
+    a.set_grid(N=30)
+    b.set_grid(N=30)
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.X[0], [1.0, 0.0])
