@@ -7,7 +7,8 @@ REV``). Its ``CGMRES.update`` is bound to this tree's controller and its ``Super
 same controller, so the four calls share the compiled kernels and the memory: on this VM the
 time of one call differs by up to 1.5x from one process to the next, which cross-process A/Bs
 cannot resolve. Rows: best of 9 interleaved rounds of 5000 calls, wall µs per call; ratios
-new / old; "supervisor's own" is the supervised call less the bare one.
+new / old. Both supervisors call this tree's ``CGMRES.update``, so "supervisor's own" is each
+supervised call less this tree's bare update.
 
 Run: ``python benchmarks/call_cost_ab.py --old-src /tmp/old/src [--scenario direct --N 5]``.
 """
@@ -72,7 +73,7 @@ def main(argv=None) -> int:
     print("| call | µs |\n|---|---|")
     for k, v in best.items():
         print(f"| {k} | {v:.2f} |")
-    ou = best["Supervisor.update, old"] - best["CGMRES.update, old"]
+    ou = best["Supervisor.update, old"] - best["CGMRES.update, new"]  # both wrap the new update
     nu = best["Supervisor.update, new"] - best["CGMRES.update, new"]
     print(f"| supervisor's own, old | {ou:.2f} |\n| supervisor's own, new | {nu:.2f} |")
     print(f"\nratios new / old: CGMRES.update {best['CGMRES.update, new'] / best['CGMRES.update, old']:.2f}, "

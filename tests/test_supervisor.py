@@ -277,11 +277,14 @@ class Checked:
     update_checks_state = True
     nx, nu, dt = 2, 2, 0.01
 
-    def __init__(self, script):
+    def __init__(self, script, plain=True):
+        from dataclasses import asdict
+
         from spacempc.solver.base import UpdateStats
 
         self.script, self.calls, self.inits = list(script), 0, 0
-        self.stats = UpdateStats()
+        # plain=False: the same fields in a namespace, so the supervisor reads them one by one
+        self.stats = UpdateStats() if plain else SimpleNamespace(**asdict(UpdateStats()))
         self.U = np.zeros(4)
 
     def init(self, t, x):
@@ -335,15 +338,16 @@ SCRIPTS = {
 @pytest.mark.parametrize("policy", ["off", "hold"])
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
 def test_fast_path_decides_exactly_as_the_general_path(script, policy):
-    """The same script through the inlined checks and through the general ones: the same input,
-    status, reason, fallback and counters every update, and the same event log (non-finite
-    measurements and times included)."""
+    """The same script through the fast path (no scan of x, plain UpdateStats decided in one
+    expression) and through the general one (x scanned first, the stats read field by field):
+    the same input, status, reason, fallback and counters every update, and the same event log
+    (non-finite measurements and times included)."""
     xs = [np.zeros(2)] * 4 + [np.array([np.nan, 0.0]), np.array([0.0, np.inf])] + [np.zeros(2)] * 14
     ts = [0.01 * k for k in range(len(xs))]
     ts[8] = float("nan")
     runs = []
     for fast in (True, False):
-        ctrl = Checked(SCRIPTS[script])
+        ctrl = Checked(SCRIPTS[script], plain=fast)
         sup = Supervisor(ctrl, policy=policy, residual_warn=1.0, residual_limit=10.0, curvature_patience=3,
                          hold_max_samples=2)
         assert sup._fast

@@ -365,19 +365,12 @@ class CGMRES(NMPCController):
         x = np.array(x, dtype=np.float64)  # a copy: kept as the last state, never the caller's array
         if x.shape != (self.nx,):
             self._check_x(x)
-        U = self.U
-        u = None if self._advanced else U[: self.nu].copy()  # u_0 of U(t), before the advance
-        if self._multiple:
-            res, k, umax, lmax, cmin, cfrac = self._core.step_multiple(
-                float(t), x, U, self.dU, self.p, self._S, self.X, self.LMD, self._mode)
-        elif self._variant == "fd":
-            res, k, umax, lmax, cmin, cfrac = self._core.step_fd(float(t), x, U, self.dU, self.p, self._S)
-        else:
-            res, k, umax, lmax, cmin, cfrac = self._core.step_single_exact(float(t), x, U, self.dU, self.p, self._S)
+        u = None if self._advanced else self.U[: self.nu].copy()  # u_0 of U(t), before the advance
+        res, k, umax, lmax, cmin, cfrac = self._step(float(t), x, self.U, self.dU, self.X, self.LMD)
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
         if self._advanced:
-            u = U[: self.nu].copy()  # u_0 of U(t + dt)
+            u = self.U[: self.nu].copy()  # u_0 of U(t + dt)
         self._t_last, self._x_last = t, x
         st = self.stats
         st.residual = res

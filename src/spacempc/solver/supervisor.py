@@ -18,8 +18,8 @@ Per update it checks
 A controller class with ``update_checks_state = True`` (:class:`~spacempc.solver.CGMRES`)
 promises that its ``update`` rejects a non-finite ``x`` by raising ``ValueError`` before it
 changes anything, and returns a fresh ``float64`` array of shape ``(nu,)``. The supervisor then
-passes ``x`` straight to it and scans ``x`` only when the update raised (the same statuses and
-reasons, about a microsecond less per update).
+passes ``x`` straight to it, without a copy, and scans ``x`` only when the update raised (the
+same statuses and reasons).
 
 Status of an update (``stats.status``)
 --------------------------------------
@@ -280,9 +280,9 @@ class Supervisor:
         st.reinitialised = False
         t = float(t)
         if self._fast and not self._need_reinit and t - t == 0.0:  # t finite
-            # the library's controller checks x itself, in its compiled update, before touching
-            # anything (a non-finite x raises ValueError there), returns a fresh (nu,) float
-            # array and reports plain UpdateStats: the checks of _check, inlined
+            # the controller checks x itself, in its compiled update, before touching anything
+            # (a non-finite x raises ValueError there) and returns a fresh (nu,) float array:
+            # no scan of x first, no copies
             ctrl = self.controller
             try:
                 u = ctrl.update(t, x)
@@ -293,30 +293,7 @@ class Supervisor:
                     return u
                 u, reason = None, f"update raised {type(e).__name__}: {e}"
             else:
-                inner = ctrl.stats
-                res = inner.residual
-                lim = self.value_limit
-                st.residual = res
-                st.iterations = inner.iterations
-                spurious = inner.dummy_maxima_fraction >= self.curvature_fraction  # False for nan
-                if (res <= self.residual_limit and _within(u, lim) and inner.solution_max <= lim
-                        and (inner.costate_max <= lim or not self.check_costates)
-                        and inner.status != "failed"
-                        and not (self.check_curvature and spurious
-                                 and self._neg_curvature_run + 1 >= self.curvature_patience)
-                        and (self.residual_warn is None or not res > self.residual_warn)):
-                    # healthy (every comparison above is False for nan): accept, as _check,
-                    # _settle and _accept do
-                    if self.check_curvature:
-                        self._neg_curvature_run = self._neg_curvature_run + 1 if spurious else 0
-                    st.status, st.reason, st.fallback = "ok", "", False
-                    st.counts["ok"] += 1
-                    if self.policy == "hold":
-                        self._last_good = u.copy()
-                    self._n_fail_run = 0
-                    st.update_time_s = time.perf_counter() - tic
-                    return u
-                u, reason = self._check(u, inner, True)
+                u, reason = self._check(u, ctrl.stats, True)
             u = self._settle(t, x, u, reason)
         elif not (math.isfinite(t) and _within(x, math.inf)):
             u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
@@ -335,6 +312,8 @@ class Supervisor:
     def _settle(self, t: float, x: np.ndarray, u, reason: str) -> np.ndarray:
         """After the inner update: accept ``u``, or re-initialise and retry, or fall back."""
         st = self.stats
+        if u is not None and (self.residual_warn is None or not st.residual > self.residual_warn):
+            return self._accept(u, "ok", "")  # the common case
         if u is None and self.reinit:
             first = reason
             ok, why = self._reinitialise(t, x)
@@ -372,6 +351,25 @@ class Supervisor:
         st = self.stats
         ctrl = self.controller
         if plain:
+            # the common case first: every check below passes (each comparison is False for nan;
+            # a None field raises TypeError), decided in one expression. Otherwise the checks
+            # below run one by one and give the reason.
+            try:
+                spurious = inner.dummy_maxima_fraction >= self.curvature_fraction
+                res, lim = float(inner.residual), self.value_limit
+                healthy = (u.shape == (self._nu,) and res <= self.residual_limit and _within(u, lim)
+                           and inner.solution_max <= lim and (inner.costate_max <= lim or not self.check_costates)
+                           and inner.status != "failed"
+                           and not (self.check_curvature and spurious
+                                    and self._neg_curvature_run + 1 >= self.curvature_patience))
+            except TypeError:
+                healthy = False
+            if healthy:
+                st.residual = res
+                st.iterations = int(inner.iterations)
+                if self.check_curvature:
+                    self._neg_curvature_run = self._neg_curvature_run + 1 if spurious else 0
+                return u, ""
             vals = (inner.residual, inner.iterations, inner.solution_max, inner.costate_max)
             if None in vals:
                 vals = (float("nan") if vals[0] is None else vals[0], -1 if vals[1] is None else vals[1],
