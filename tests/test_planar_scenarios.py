@@ -28,7 +28,7 @@ def test_scenarios_load_and_are_listed(name):
     assert name in config.list_builtin()
     # every [model] key carries a unit in its declaration
     for k in type(s.model).keys():
-        if k.name not in ("kind", "passive_index", "keepout_method"):  # numbers carry units
+        if k.name not in ("kind", "passive_index", "keepout_method", "torque_bounds"):  # numbers carry units
             assert k.unit, k.name
     # target: 25 m in x, 5 m in y, 90 deg turn of the passive body
     assert s.task.x_target[:3] == pytest.approx((25.0, 5.0, math.pi / 2))
@@ -110,7 +110,39 @@ def test_cooperative_keepout_by_barrier_or_slack():
     with pytest.raises(ValueError, match="keepout_method"):
         planar_cooperative(keepout_method="penalty")
     s = config.load("planar_cooperative")
-    assert s.model.keepout_method == "barrier" and s.model.keepout_barrier_weight == 100.0
+    assert s.model.keepout_method == "barrier" and s.model.keepout_barrier_weight == 200.0
+
+
+def test_cooperative_torque_boxes_by_dummy_or_barrier():
+    """``torque_bounds = "barrier"`` (the scenarios' choice) turns the six torque boxes into
+    barriers named after their inputs, with runtime weight and width: 12 unknowns fewer, the
+    thrusters keep their dummies; the default keeps the dummies (and its kernels' hash); a
+    dummy weight on a barrier torque and unknown values are refused, naming the key."""
+    from spacempc.codegen import _package_name
+    from spacempc.models.planar import planar_cooperative
+
+    dummy = planar_cooperative()
+    ocp = planar_cooperative(torque_bounds="barrier", torque_barrier_weight=2.0, torque_barrier_width=0.1)
+    assert (dummy.nv, dummy.nuc) == (14, 42) and (ocp.nv, ocp.nuc) == (8, 30)
+    assert [b.u for b in ocp.bounds] == ocp.u[:8]
+    names = [b.name for b in ocp.barriers]
+    assert names[-2:] == ["keepout1", "keepout2"] and len(names) == 8
+    assert all(n.endswith("_tau_box") or n.startswith("tau_wheel") for n in names[:6])
+    vals = dict(zip(ocp.param_names, ocp.param_defaults))
+    assert vals["torque_box_w"] == 2.0 and vals["torque_box_delta"] == 0.1
+    # g = (u / u_max)^2 - 1: -1 at zero torque, 0 at either bound (20 N m motors, 5 N m wheels)
+    for b, umax in zip(ocp.barriers[:6], [20.0] * 4 + [5.0] * 2):
+        (u,) = b.g.free_symbols
+        assert float(b.g.subs(u, 0.0)) == -1.0 and abs(float(b.g.subs(u, -umax))) < 1e-15
+    assert _package_name(planar_cooperative(torque_bounds="dummy")) == _package_name(dummy)
+    with pytest.raises(ValueError, match="torque_bounds"):
+        planar_cooperative(torque_bounds="soft")
+    with pytest.raises(ValueError, match=r"r_dummy\[8:14\]"):
+        planar_cooperative(torque_bounds="barrier", r_dummy=[0.0] * 8 + [0.1] * 6)
+    with pytest.raises(ValueError, match="torque_barrier_weight"):
+        planar_cooperative(torque_bounds="barrier", torque_barrier_weight=0.0)
+    s = config.load("planar_cooperative")
+    assert s.model.torque_bounds == "barrier"
 
 
 # ------------------------------------------------------------------------------------------------

@@ -55,6 +55,9 @@ def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=
     L = 1/2 [ (x - x_f)' Q (x - x_f) + sum r_i u_i^2 + sum r_{d,i} v_i^2 + g1 sum v_i + extra ]
     phi = 1/2 (x - x_f)' S_f (x - x_f)
 
+    ``vs`` has one entry per input, ``None`` for an input without a dummy (a box handled by a
+    barrier); ``r_dummy`` is per input, its entries for those inputs unused.
+
     Optional speed limit (issue 5, see :func:`cruise_errors`) for the ``(position index,
     velocity index)`` ``pairs`` of the state: ``v_cruise`` (m/s) > 0 replaces each velocity
     error by ``x_vel - x_f,vel - v_ref(e)``, ``huber_m`` (m) > 0 each position error term
@@ -73,15 +76,17 @@ def paper_cost(ocp: OCP, xs, us, vs, *, Q, R, r_dummy, g1, x_target, S_f, extra=
     sf = [ocp.param(f"sf{i + 1}", Sv[i], units=f"1/({units[i]})^2") for i in range(nx)]
     xt = [ocp.param(f"xf{i + 1}", xf[i], units=units[i]) for i in range(nx)]
     r = [ocp.param(f"r{i + 1}", Rv[i], units="1/N^2") for i in range(nu)]
-    rd = [ocp.param(f"r{nu + i + 1}", Dv[i], units="1/N^2") for i in range(nu)]
+    vs = list(vs)
+    rd = [None if i < len(vs) and vs[i] is None else ocp.param(f"r{nu + i + 1}", Dv[i], units="1/N^2")
+          for i in range(nu)]
     g1s = ocp.param("g1", g, units="1/N")
     e = [xi - ti for xi, ti in zip(xs, xt)]
     terms = cruise_errors(ocp, xs, xt, pairs, v_cruise=v_cruise, cruise_tau_s=cruise_tau_s,
                           huber_m=huber_m)
     L = sum(qi * terms.get(i, e[i] ** 2) for i, qi in enumerate(q))
     L += sum(ri * ui**2 for ri, ui in zip(r, us))
-    L += sum(ri * vi**2 for ri, vi in zip(rd, vs))
-    L += g1s * sum(vs)
+    L += sum(ri * vi**2 for ri, vi in zip(rd, vs) if vi is not None)
+    L += g1s * sum(vi for vi in vs if vi is not None)
     ocp.stage_cost = sp.Rational(1, 2) * (L + extra)
     ocp.terminal_cost = sp.Rational(1, 2) * sum(si * ei**2 for si, ei in zip(sf, e))
 

@@ -233,7 +233,8 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
                        grasp_damping=(100.0, 100.0, 10.0), keepout_m: float = 2.5,
                        keepout_weight: float = 1e-2, mean_motion_rad_s: float = 1.13e-3, *,
                        keepout_method: str = "barrier", keepout_barrier_weight: float = 100.0,
-                       keepout_barrier_width_m2: float = 0.5, Q=None,
+                       keepout_barrier_width_m2: float = 0.5, torque_bounds: str = "dummy",
+                       torque_barrier_weight: float = 1.0, torque_barrier_width: float = 0.05, Q=None,
                        R=None, r_dummy=None, g1: float = 1.0, u_min=None, u_max=None, x_target=None,
                        S_f=None, w_opposing: float = 0.0, w_fuel: float = 0.0,
                        fuel_eps_N: float = 1.0, signed_input: bool = False,
@@ -256,9 +257,18 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
     barrier (:meth:`~spacempc.ocp.OCP.barrier`, weight ``keepout_barrier_weight``, width
     ``keepout_barrier_width_m2`` m^2; both runtime parameters), with ``"slack"`` the paper's
     slack form (:meth:`~spacempc.ocp.OCP.inequality`, ``keepout_weight`` its dummy weight).
+    Torque boxes (joint motors, wheels): ``torque_bounds = "dummy"`` (a dummy input and a
+    multiplier each, as the thrusters) or ``"barrier"`` (a relaxed log barrier each, weight
+    ``torque_barrier_weight``, width ``torque_barrier_width``; see
+    :meth:`~spacempc.multibody.PlanarSystem.build`).
     """
     _no_remedies("planar_cooperative", w_opposing, signed_input)
     nu = 14
+    if torque_bounds == "barrier" and r_dummy is not None:
+        rdv = vector("r_dummy", r_dummy, nu, nonneg=True)
+        if any(rdv[8:]):
+            raise ValueError(f"r_dummy: the torques' boxes are barriers (torque_bounds = 'barrier') and have no "
+                             f"dummy inputs: expected r_dummy[8:14] = 0, got {list(rdv[8:])}")
     lo, hi = _boxes([0.0] * 8 + [-20.0] * 4 + [-5.0] * 2 if u_min is None else u_min,
                     [50.0] * 8 + [20.0] * 4 + [5.0] * 2 if u_max is None else u_max, 8, nu)
     s = cooperative_system(body_mass_kg, body_inertia_kgm2, _size("body_size_m", body_size_m),
@@ -267,7 +277,8 @@ def planar_cooperative(body_mass_kg: float = 400.0, body_inertia_kgm2: float = 2
                            tuple(vector("grasp_stiffness", grasp_stiffness, 3, nonneg=True)),
                            tuple(vector("grasp_damping", grasp_damping, 3, nonneg=True)),
                            hi[:8], hi[8:12], hi[12:], mean_motion_rad_s, name)
-    m = s.build()
+    m = s.build(torque_bounds=torque_bounds, torque_barrier_weight=torque_barrier_weight,
+                torque_barrier_width=torque_barrier_width)
     ocp = m.ocp
     nq = len(m.q)
     _cost(m, [1.0] * 2 * nq if Q is None else Q, [1.0] * nu if R is None else R,
@@ -355,6 +366,15 @@ class PlanarCooperativeModel(ModelSection):
     keepout_barrier_width_m2: float = key(0.5, unit="m^2", gt=0.0,
                                           doc="margin of d^2 - keepout_m^2 below which the barrier turns quadratic "
                                               "(0.5 m^2: ~0.1 m at 2.5 m; keepout_method = 'barrier')")
+    torque_bounds: Literal["dummy", "barrier"] = key(
+        "dummy", doc="how the boxes of the joint motors and wheels enter the OCP: 'dummy' (a dummy input and a "
+                     "multiplier each, as the thrusters) or 'barrier' (a relaxed log barrier each: no extra "
+                     "unknowns, none to lose); see docs/decisions.md")
+    torque_barrier_weight: float = key(1.0, unit="-", gt=0.0, doc="weight of each torque box's barrier in the "
+                                                                "stage cost (torque_bounds = 'barrier')")
+    torque_barrier_width: float = key(0.05, unit="-", gt=0.0,
+                                      doc="margin of 1 - (tau / tau_max)^2 below which a torque barrier turns "
+                                          "quadratic (0.05: beyond 97.5 % of the bound; torque_bounds = 'barrier')")
     mean_motion_rad_s: float = key(1.13e-3, unit="rad/s", ge=0.0,
                                    doc="mean motion n of the reference orbit (Hill terms; 0 = free space)")
 
@@ -364,7 +384,7 @@ class PlanarCooperativeModel(ModelSection):
             "servicer_inertia_kgm2", "servicer_size_m", "link_length_m", "link_mass_kg",
             "joint_damping_Nms_per_rad", "grasp_stiffness", "grasp_damping", "keepout_m",
             "keepout_weight", "mean_motion_rad_s", "keepout_method", "keepout_barrier_weight",
-            "keepout_barrier_width_m2")}
+            "keepout_barrier_width_m2", "torque_bounds", "torque_barrier_weight", "torque_barrier_width")}
 
 
 # ----------------------------------------------------------------------------------------------

@@ -244,7 +244,8 @@ class MultibodyModel:
     q, qd : list of sympy.Symbol
         Generalised coordinates and their rates (states).
     u, v : list of sympy.Symbol
-        Inputs and the dummy inputs of their boxes.
+        Inputs and the dummy inputs of their boxes, one per input (``None`` for a torque whose
+        box is a barrier: ``build(torque_bounds="barrier")``).
     H, C, Q : sympy.Matrix
         Mass matrix, velocity-product terms (Coriolis, centrifugal) and generalised forces (all
         actuators, springs, dampers, orbit terms), for inspection and tests.
@@ -511,10 +512,37 @@ class PlanarSystem:
         return nm
 
     # ------------------------------------------------------------------ building
-    def build(self, name: str | None = None) -> MultibodyModel:
-        """Derive the kinematics and Kane's equations and return the :class:`MultibodyModel`."""
+    def build(self, name: str | None = None, *, torque_bounds: str = "dummy",
+              torque_barrier_weight: float = 1.0, torque_barrier_width: float = 0.05) -> MultibodyModel:
+        """Derive the kinematics and Kane's equations and return the :class:`MultibodyModel`.
+
+        Parameters
+        ----------
+        name : str, optional
+            Name of the OCP (default: the system's).
+        torque_bounds : {"dummy", "barrier"}, default "dummy"
+            How the boxes of the continuous torques (joint motors, reaction wheels) enter the
+            OCP. ``"dummy"``: a dummy input and a multiplier per box (SPEC section 4), as every
+            thruster has. ``"barrier"``: a relaxed log barrier
+            ``w B(1 - ((u - c) / r)^2)`` in the stage cost (:meth:`~spacempc.ocp.OCP.barrier`,
+            ``c`` and ``r`` the box's centre and half width), named ``<input>_box``: no dummy,
+            no multiplier, so the optimality system is smaller (2 unknowns fewer per torque)
+            and has no dummy/multiplier pair that the continuation can lose while the torque
+            is far from its bounds; the box is soft (the actuator clips the command). Thrusters
+            always keep their dummies: a one-way thruster sits at its zero bound, where a
+            barrier would hold it on.
+        torque_barrier_weight : float, default 1.0
+            ``w`` (cost units), the OCP parameter ``torque_box_w`` (runtime).
+        torque_barrier_width : float, default 0.05
+            ``delta`` (-): the barrier is quadratic where ``1 - ((u - c) / r)^2 < delta`` (for
+            0.05, beyond 97.5 % of the half width); the OCP parameter ``torque_box_delta``.
+        """
         if not self.bodies:
             raise ValueError("build: no bodies declared")
+        if torque_bounds not in ("dummy", "barrier"):
+            raise ValueError(f"torque_bounds: expected 'dummy' or 'barrier', got {torque_bounds!r}")
+        tb_w = _num("torque_barrier_weight", torque_barrier_weight, positive=True)
+        tb_d = _num("torque_barrier_width", torque_barrier_width, positive=True)
         if not self.actuators:
             raise ValueError("build: no actuators declared (thruster, reaction_wheel or a joint motor)")
         ocp = OCP(name or self.name)
@@ -530,7 +558,17 @@ class PlanarSystem:
         qds = dict(zip(q, qd))
         us = list(ocp.inputs([a.name for a in self.actuators],
                              units=["N" if a.kind == "thruster" else "N*m" for a in self.actuators]))
-        vs = [ocp.bound_input(u, a.lower, a.upper) for u, a in zip(us, self.actuators)]
+        if torque_bounds == "barrier" and any(a.kind != "thruster" for a in self.actuators):
+            w_box = ocp.param("torque_box_w", tb_w, units="-")
+            d_box = ocp.param("torque_box_delta", tb_d, units="-")
+        vs = []
+        for u, a in zip(us, self.actuators):
+            if torque_bounds == "barrier" and a.kind != "thruster":
+                c, r = 0.5 * (a.upper + a.lower), 0.5 * (a.upper - a.lower)
+                ocp.barrier(((u - c) / r) ** 2 - 1 <= 0, weight=w_box, width=d_box, name=f"{u}_box")
+                vs.append(None)
+            else:
+                vs.append(ocp.bound_input(u, a.lower, a.upper))
         acc = list(ocp.accelerations([f"{n}_dd" for n in qn], units=[f"{u}/s^2" for u in qunits]))
 
         def par(pname, value, units):
