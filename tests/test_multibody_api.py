@@ -126,3 +126,43 @@ def test_planar_system_structure_and_parameters():
 
     H = np.asarray(m.numeric(m.H)(np.full(ocp.nx, 0.3), ocp.param_defaults), float)
     assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() > 0
+
+
+def test_torque_bounds_as_barriers():
+    """``build(torque_bounds="barrier")``: joint motors and wheels get a barrier each (named
+    ``<input>_box``, g = 0 at the bounds, -1 at the centre) instead of a dummy and a multiplier,
+    ``MultibodyModel.v`` holds ``None`` there, the thrusters keep their dummies, the tracking
+    cost skips the missing dummies, and the stage cost of the dummy form is unchanged."""
+    from spacempc.multibody.examples import servicer_system
+
+    plain = servicer_system(1, wheel="torque").build()
+    m = servicer_system(1, wheel="torque").build(torque_bounds="barrier", torque_barrier_weight=3.0)
+    ocp = m.ocp
+    thr = [u for u in m.u if "thr" in str(u)]
+    assert len(thr) == 4 and ocp.nu == 6 and ocp.nv == 4 and plain.ocp.nv == 6
+    assert [v is None for v in m.v] == [("thr" not in str(u)) for u in m.u]
+    assert [b.name for b in ocp.barriers] == ["s1l1_tau_box", "s1b_rw1_box"]
+    for b, (lo, hi) in zip(ocp.barriers, [(-10.0, 10.0), (-1.0, 1.0)]):
+        (u,) = b.g.free_symbols & set(ocp.u)
+        assert float(b.g.subs(u, 0.0)) == -1.0
+        assert abs(float(b.g.subs(u, hi))) < 1e-15 and abs(float(b.g.subs(u, lo))) < 1e-15
+    assert dict(zip(ocp.param_names, ocp.param_defaults))["torque_box_w"] == 3.0
+    nq = len(m.q)
+    m.tracking_cost(x_target=[0.0] * 2 * nq, Q=[1.0] * 2 * nq, R=[0.1] * 6, g1=1e-2)
+    vs = {str(v) for v in ocp.v}
+    used = {str(sy) for sy in ocp.stage_cost.free_symbols}
+    assert vs <= used and len(vs) == 4
+    ocp.validate()
+    # the dummy form is the default and unchanged
+    d = servicer_system(1, wheel="torque").build(torque_bounds="dummy")
+    assert d.ocp.hash() == plain.ocp.hash() and all(v is not None for v in d.v)
+    # a thrusters-only system has nothing to turn into a barrier: no parameters either
+    s = PlanarSystem("thr_only")
+    b = s.free_body("b", 10.0, 1.0)
+    s.thruster(b, (0, 0), 0.0, 1.0)
+    t = s.build(torque_bounds="barrier").ocp
+    assert t.nv == 1 and not t.barriers and "torque_box_w" not in t.param_names
+    with pytest.raises(ValueError, match="torque_bounds: expected 'dummy' or 'barrier'"):
+        servicer_system(1).build(torque_bounds="penalty")
+    with pytest.raises(ValueError, match="torque_barrier_width"):
+        servicer_system(1).build(torque_bounds="barrier", torque_barrier_width=-1.0)
