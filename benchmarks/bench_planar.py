@@ -14,6 +14,7 @@ the largest difference of the body's pose between the two closed loops.
 
     python benchmarks/bench_planar.py --out benchmarks/results          # ~5 min on 2 cores
     python benchmarks/bench_planar.py --duration 0.3                    # quick
+    python benchmarks/bench_planar.py --set solver.kmax=5 --name planar_kmax5.md --out benchmarks/results
 """
 
 from __future__ import annotations
@@ -70,13 +71,16 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="planar_cooperative")
     ap.add_argument("--duration", type=float, default=1.0, help="closed-loop window, s (both controllers)")
     ap.add_argument("--cpu-updates", type=int, default=5)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override (repeatable), e.g. --set solver.kmax=5")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--name", default="planar.md", help="file name of the table in --out")
     args = ap.parse_args(argv)
 
     from spacempc import config, factories
     from spacempc.solver.ipopt import IpoptNMPC
 
-    over = ["actuator.kind=ideal", "supervisor.enabled=false", "plant.kind=rk4"]
+    over = ["actuator.kind=ideal", "supervisor.enabled=false", "plant.kind=rk4"] + list(args.set)
     built = factories.build(config.load(args.scenario, over))
     cg = built.controller
     prob, hor, settings = cg.problem, cg.horizon, cg.settings
@@ -102,7 +106,8 @@ def main(argv=None) -> int:
         f"# spacempc: C/GMRES vs IPOPT on {args.scenario} (nx = {prob.nx}, nuc = {prob.nuc}, "
         f"N = {settings.N}, kmax = {settings.kmax})",
         "",
-        f"`python benchmarks/bench_planar.py --duration {args.duration}` on {platform.node() or 'this machine'} "
+        f"`python benchmarks/bench_planar.py --duration {args.duration}"
+        f"{''.join(f' --set {o}' for o in args.set)}` on {platform.node() or 'this machine'} "
         f"({os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f} at the end); ideal actuators, RK4 plant, "
         f"closed loop {args.duration} s from x0 at dt = {settings.dt} s.",
         "",
@@ -119,7 +124,7 @@ def main(argv=None) -> int:
     print(text)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "planar.md").write_text(text)
+        (args.out / args.name).write_text(text)
     return 0
 
 
