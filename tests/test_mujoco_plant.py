@@ -355,6 +355,12 @@ _NOT_COMPARED = ("update_time", "wall", "_s_per_", "elapsed", "final_residual")
 #: well the continuation follows, not where the plant went (on planar_cooperative the peak is
 #: 141.3 with RK4 and 139.5 with MuJoCo, 1.2 %; the perturbed RK4 run happened to give 141.1).
 _DIAGNOSTIC = ("max_residual", "median_residual")
+#: The body's speed and turn rate at the last sample, against the task's at-rest limits: a single
+#: draw of a value that the last pulses move. Where both plants leave the body below a tenth of
+#: the limit they agree that it is at rest (on planar_cooperative the last-sample rate is
+#: 0.0006 deg/s with RK4 and 0.0026 deg/s with MuJoCo, after one pulse more: the limit is
+#: 0.1 deg/s); otherwise compared like every metric.
+_AT_REST = {"final_rate_deg_s": "rest_rate_deg_per_s", "final_speed_mps": "rest_speed_m_per_s"}
 
 
 def _available(names):
@@ -377,7 +383,8 @@ def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
     (``_DIAGNOSTIC``)."""
     from spacempc import config, factories
 
-    x0 = list(config.load(scenario).task.x0)  # the scenario's own actuators: ON-OFF thrusters
+    task = config.load(scenario).task
+    x0 = list(task.x0)  # the scenario's own actuators: ON-OFF thrusters
     runs = [("rk4", ["plant.kind=rk4"]), ("mujoco", ["plant.kind=mujoco"])]
     for i in (0, 1):
         xp = list(x0)
@@ -404,6 +411,8 @@ def test_scenario_closed_loop_with_mujoco_plant_matches_rk4_plant(scenario):
             assert va == vb or any(va != v for v in vc), (k, va, vb, vc)  # flips where the loop's own does
         elif vb is None:
             assert any(v is None for v in vc), (k, va, vb, vc)
+        elif k in _AT_REST and max(abs(float(va)), abs(float(vb))) <= 0.1 * float(getattr(task, _AT_REST[k])):
+            continue
         else:
             spread = 2.0 * max((abs(float(va) - float(v)) for v in vc if v is not None), default=0.0)
             rel = 0.1 if k in _DIAGNOSTIC else 0.01
