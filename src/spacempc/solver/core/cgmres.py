@@ -2,7 +2,7 @@
 
 Settings vector ``cfg``: ``(T_f, alpha, h, zeta, dt, breakdown_tol)``.
 Work arrays: ``X``, ``LMD`` ``(N+1, NX)``; ``V`` ``(kmax+1, n)``; ``Hm`` ``(kmax+1, kmax)``;
-``vecs`` ``(5, n)`` = (F0, F1, Fw, Utmp, w); ``small`` ``(4, kmax+1)`` = (cs, sn, g, y);
+``vecs`` ``(5, n)`` = (F0, Uw, Fw, Utmp, w) in :func:`update`; ``small`` ``(4, kmax+1)`` = (cs, sn, g, y);
 ``xs`` ``(3, NX)`` = (dx, x1, fbuf).  ``n = N * NUC``.
 """
 
@@ -163,6 +163,14 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     """Advance ``U(t) -> U(t + dt)`` in place, solving ``F_U dU = -zeta F - F_x x' - F_t``
     by forward differences and GMRES warm-started at the previous ``dU``.
 
+    With ``x1 = x + h x'``, ``t1 = t + h`` and the warm start ``Uw = U + h dU``, the forward
+    difference form of the continuation is ``(F(U + h dU', x1, t1) - F(U, x, t)) / h = -zeta F``;
+    GMRES solves its linearisation at the warm start, ``A z = -zeta F0 - (Fw - F0) / h`` with
+    ``A v = (F(Uw + h v, x1, t1) - Fw) / h`` and ``dU' = dU + z``. The products are taken at
+    ``Uw``, where ``Fw = F(Uw, x1, t1)`` is already known, not at ``(U, x1, t1)``: the two
+    Jacobians differ by O(h |dU|), the order of the forward differences' own error, and the
+    update needs ``kmax + 2`` evaluations of F instead of ``kmax + 3``.
+
     Returns ``(||F(U(t), x, t)||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|,
     min d2H/dv^2 at t, fraction of stages at a maximum in a dummy)``; a non-finite ``x``
     returns NaNs with ``-1`` iterations and leaves ``U`` untouched.
@@ -177,9 +185,8 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     tol = cfg[5]
     n = U.shape[0]
     F0 = vecs[0]
-    F1 = vecs[1]
+    Uw = vecs[1]
     Fw = vecs[2]
-    Utmp = vecs[3]
     dx = xs[0]
     x1 = xs[1]
     fbuf = xs[2]
@@ -190,21 +197,21 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     for j in range(NX):
         x1[j] = x[j] + h * dx[j]
     F(U, x, t, T, p, X, LMD, fbuf, F0)
+    res = norm(F0)
     lmax = max_abs(LMD)
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
-    F(U, x1, t1, T1, p, X, LMD, fbuf, F1)
     for i in range(n):
-        Utmp[i] = U[i] + h * dU[i]
-    F(Utmp, x1, t1, T1, p, X, LMD, fbuf, Fw)
-    # residual of the warm start: b - A dU = -zeta F0 - (Fw - F0) / h
-    r = vecs[2]
+        Uw[i] = U[i] + h * dU[i]
+    F(Uw, x1, t1, T1, p, X, LMD, fbuf, Fw)
+    # residual of the warm start, -zeta F0 - (Fw - F0) / h, written over F0
+    r = F0
     inv_h = 1.0 / h
     for i in range(n):
         r[i] = -zeta * F0[i] - (Fw[i] - F0[i]) * inv_h
-    m = krylov_solve(U, x1, t1, T1, F1, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, dU)
+    m = krylov_solve(Uw, x1, t1, T1, Fw, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, dU)
     for i in range(n):
         U[i] += dt * dU[i]
-    return norm(F0), m, max_abs(U), lmax, cmin, cfrac
+    return res, m, max_abs(U), lmax, cmin, cfrac
 
 
 @njit(cache=True, fastmath=FASTMATH)
