@@ -67,6 +67,19 @@ def test_implicit_kernels_against_numpy_and_central_differences(model, prob):
         hu_cd = [(H_np(x, z + e * d, lm, p) - H_np(x, z - e * d, lm, p)) / (2 * e) for d in I_z]
         np.testing.assert_allclose(hx, hx_cd, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(hu, hu_cd, rtol=1e-6, atol=1e-6)
+        # the sweeps' stage cache: f_keep equals f bit for bit and leaves the accelerations in
+        # keep; hxhu_kept from that keep equals hxhu to rounding
+        keep, out_k = np.full(prob.problem.NK, np.nan), np.zeros(ocp.nx)
+        prob.problem.f_keep(0.0, x, z, p, out_k, keep)
+        np.testing.assert_array_equal(out_k, out)
+        assert np.all(np.isfinite(keep))
+        names = prob.problem.KEEP_NAMES
+        nq = len(model.q)
+        np.testing.assert_array_equal([keep[names.index(f"_a{i}")] for i in range(nq)], out[nq:])
+        hx_k, hu_k = np.zeros(ocp.nx), np.zeros(ocp.nuc)
+        prob.problem.hxhu_kept(0.0, x, z, lm, p, keep, hx_k, hu_k)
+        np.testing.assert_allclose(hx_k, hx, rtol=1e-13, atol=1e-13 * np.abs(hx).max())
+        np.testing.assert_allclose(hu_k, hu, rtol=1e-13, atol=1e-13 * np.abs(hu).max())
         # directional (second-order) kernels against central differences of the first-order ones
         dx, dz, dl = RNG.normal(size=ocp.nx), RNG.normal(size=ocp.nuc), RNG.normal(size=ocp.nx)
         fd = np.zeros(ocp.nx)

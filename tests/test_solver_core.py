@@ -130,7 +130,7 @@ def test_lean_single_exact_sweep_equals_the_general_sweep():
     N, n = c.N, c.U.size
     ws, _ = lin.carve(c._W, N)
     X, LMD = c._X, c._LMD
-    sh.F_store(c.U, x, t, T, c.p, X, LMD, ws[0], ws[1], ws[2].reshape(n))
+    sh.F_store(c.U, x, t, T, c.p, X, LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
     lin.base_values(t, T, c.U, X, LMD, c.p, ws, False)
     dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
     for s, cu in ((1.0, 1.0), (0.0, 0.0)):
@@ -171,8 +171,9 @@ def _carved_sums(core):
 
     @njit
     def probe(S, N):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, N)
-        return (cfg.sum(), X.sum(), LMD.sum(), V.sum(), Hm.sum(), vecs.sum(), small.sum(), xs.sum(), D.sum(), W.sum())
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, N)
+        return (cfg.sum(), X.sum(), LMD.sum(), V.sum(), Hm.sum(), vecs.sum(), small.sum(), xs.sum(), D.sum(), W.sum(),
+                K.sum())
 
     return probe
 
@@ -184,6 +185,7 @@ def test_scratch_buffer_layout_and_rebinding():
     c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10, kmax=4, shooting="multiple"))
     for a in (c._cfg, c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W):
         assert np.shares_memory(a, c._S)
+    assert c._K.shape == (10, 0)  # explicit dynamics: no stage cache
     for a in (c.U, c.dU, c.X, c.LMD, c.p):
         assert not np.shares_memory(a, c._S)
     assert c._V.shape == (5, 10 * c.nu) and c._D.shape == (2, 11, c.nx)
@@ -192,11 +194,11 @@ def test_scratch_buffer_layout_and_rebinding():
     np.testing.assert_array_equal(c._cfg, cfg)
     assert c._V.shape == (7, 16 * c.nu) and c._W.size == c._linear.workspace_size(16)
     # the compiled carving reads the same layout: fill every view with its index, read back
-    for k, a in enumerate((c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W)):
+    for k, a in enumerate((c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W, c._K)):
         a[...] = k + 1.0
     sums = _carved_sums(c._core)(c._S, 16)
     expected = [float(c._cfg.sum())] + [float((k + 1) * a.size) for k, a in enumerate(
-        (c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W))]
+        (c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W, c._K))]
     assert list(sums) == expected
     x = np.array([3.0, 0.4])
     c.init(0.0, x)

@@ -31,7 +31,7 @@ def test_exact_sweep_equals_central_differences_of_F(builder, x):
 
     def F(U, x0, tt):
         out = np.zeros(n)
-        sh.F(U, x0, tt, core.horizon_length(tt, T_f, alpha), c.p, X, LMD, np.zeros(ocp.nx), out)
+        sh.F(U, x0, tt, core.horizon_length(tt, T_f, alpha), c.p, X, LMD, c._K, np.zeros(ocp.nx), out)
         return out
 
     dU, dx0 = rng.normal(size=n), rng.normal(size=ocp.nx)
@@ -40,7 +40,7 @@ def test_exact_sweep_equals_central_differences_of_F(builder, x):
     # exact: base point, then one sweep along (dU, dx0, dt = 1)
     T = core.horizon_length(t, T_f, alpha)
     Tdot = core.horizon_rate(t, T_f, alpha)
-    sh.F(c.U, x, t, T, c.p, c._X, c._LMD, np.zeros(ocp.nx), np.zeros(n))
+    sh.F(c.U, x, t, T, c.p, c._X, c._LMD, c._K, np.zeros(ocp.nx), np.zeros(n))
     ws, _ = lin.carve(c._W, N)
     lin.base_values(t, T, c.U, c._X, c._LMD, c.p, ws, False)
     out = np.zeros(n)

@@ -924,18 +924,33 @@ class _Kernel:
             lines.append(f"{ind}{out[i]} = " + (" - ".join([head] + terms) if terms else head))
         return lines
 
-    def body(self, solves, outputs, ind="    ", lift: "_Lift | None" = None):
+    def factor_names(self) -> list[str]:
+        """Names of the factorisation's values that a solve reads: ``L`` below the diagonal
+        (structural zeros skipped) and ``1 / D``."""
+        n, nz = self.n, self.nz
+        return [f"_L{i}_{j}" for j in range(n) for i in range(j + 1, n) if nz[i][j]] + [f"_iD{j}" for j in range(n)]
+
+    def body(self, solves, outputs, ind="    ", lift: "_Lift | None" = None, given: dict | None = None,
+             store: list | None = None, extra_trig: frozenset = frozenset()):
         """Lines of a kernel: ``solves`` is ``[(out_symbols, rhs_exprs), ...]`` in order (the
         first one is ``a = M^-1 r``), ``outputs`` ``[(target, expr), ...]`` after the last.
         With ``lift``, parameter-only subexpressions become derived parameters: the lines
-        that compute them and their names are left in :attr:`pre` (``(lines, names)``)."""
+        that compute them and their names are left in :attr:`pre` (``(lines, names)``).
+
+        The stage cache (:func:`derive_implicit`): with ``given`` (``{name: slot}``), the
+        factorisation of ``M``, the accelerations and the ``sin``/``cos`` pairs named there
+        are loaded from ``keep[slot]`` instead of computed (``M`` is then not evaluated);
+        together with every (non-parameter) ``sin``/``cos`` pair that the kernel reads, in
+        the slots after them; :attr:`loaded` lists the names of all slots in order. ``store``
+        lists names whose values the kernel writes into ``keep`` (in that order) and
+        ``extra_trig`` the pairs it computes for them beyond its own."""
         n = self.n
         self.pre = ([], [])
         level: dict = {}
         for k, (syms, _) in enumerate(solves):
             for s in syms:
                 level[s] = k + 1
-        mt = [(i, j) for i in range(n) for j in range(i + 1) if self.M[i][j] != 0]
+        mt = [] if given is not None else [(i, j) for i in range(n) for j in range(i + 1) if self.M[i][j] != 0]
         flat = [self.M[i][j] for i, j in mt]
         sizes = [len(flat)]
         for _, rhs in solves:
@@ -951,9 +966,15 @@ class _Kernel:
         used = _used_names(repl, reduced)
         have: set = set()
         if lift is not None:
-            self.pre = lift.lines(self.trig.closure(used), ind)
+            self.pre = lift.lines(self.trig.closure(used | set(extra_trig)), ind)
             have = set(self.pre[1])
-        lines: list[str] = self.trig.lines(used, ind, have)
+        self.trig_used = {v for v in self.trig.dth if v.name in used and v.name not in have}
+        loads = dict(given or {})
+        if given is not None:  # and every pair the expressions read, after the given names
+            for name in sorted(v.name for v in self.trig_used):
+                loads[name] = len(loads)
+        self.loaded = list(loads)
+        lines: list[str] = self.trig.lines(used | set(extra_trig), ind, have | set(loads))
 
         def emit_upto(k):
             for idx, (s, e) in enumerate(repl):
@@ -963,10 +984,11 @@ class _Kernel:
 
         pos = 0
         emit_upto(0)
-        for (i, j), e in zip(mt, reduced[pos:pos + sizes[0]]):
-            lines.append(f"{ind}_M{i}_{j} = {_pr(e)}")
+        if given is None:
+            for (i, j), e in zip(mt, reduced[pos:pos + sizes[0]]):
+                lines.append(f"{ind}_M{i}_{j} = {_pr(e)}")
+            lines += self._chol_lines(ind)
         pos += sizes[0]
-        lines += self._chol_lines(ind)
         for k, (syms, _) in enumerate(solves):
             emit_upto(k)
             b = [f"_b{k}_{i}" for i in range(n)]
@@ -977,6 +999,26 @@ class _Kernel:
         emit_upto(len(solves))
         for (tgt, _), e in zip(outputs, reduced[pos:]):
             lines.append(f"{ind}{tgt} = {_pr(e)}")
+        if loads:
+            # read where used (a load per use), not copied into locals at the start: a hundred
+            # values live through the whole kernel spill to the stack (as derived parameters did)
+            import re
+
+            pat = re.compile(r"\b(" + "|".join(re.escape(nm) for nm in loads) + r")\b")
+            lines = [pat.sub(lambda m: f"keep[{loads[m.group(1)]}]", ln) for ln in lines]
+        if store:
+            # each value stored right after the line that computes it (none stays live to the end)
+            slot = {nm: k for k, nm in enumerate(store)}
+            out: list[str] = []
+            for ln in lines:
+                out.append(ln)
+                lhs = ln.split(" = ", 1)[0].strip()
+                for nm in (v.strip() for v in lhs.split(",")):
+                    if nm in slot:
+                        out.append(f"{ind}keep[{slot.pop(nm)}] = {nm}")
+            if slot:  # pragma: no cover - guards the layout of the stage cache
+                raise RuntimeError(f"stage cache: the kernel computes no {sorted(slot)}")
+            lines = out
         return lines
 
 
@@ -1213,11 +1255,11 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     sol_dn = (dns, Hha_dir)
     body: list[str] = [SINCOS_SOURCE]
 
-    def kernel(sig, solves, outputs):
+    def kernel(sig, solves, outputs, **cache):
         # compiled from LLVM IR, not inlined: see the module docstring
         name, args = sig.split("(", 1)
         args = [a.strip() for a in args.rstrip(")").split(",")]
-        src = "\n".join(K.body(solves, outputs, ind="", lift=lift))
+        src = "\n".join(K.body(solves, outputs, ind="", lift=lift, **cache))
         pre_src, derived = "\n".join(K.pre[0]), tuple(K.pre[1])
         if _ir_supported(pre_src + "\n" + src):
             # the kernel: LLVM IR from its Python body, a C callback (cfunc) of float64 scalars
@@ -1284,6 +1326,14 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     plain("phixx(t, x, p, out)", [(f"out[{i}, {j}]", phixx[i][j]) for i in range(nx) for j in range(nx)])
     plain("phixt(t, x, p, out)", tg("out", phixt))
     plain("hvv(t, x, u, lmd, p, out)", tg("out", hvv))
+    # the stage cache of the single-shooting sweeps (solver.core.shooting): the forward sweep's
+    # f_keep leaves the factorisation of M, the accelerations and the sin/cos pairs of each
+    # stage in a row of keep; hxhu_kept, at the same (t, x, u) in the backward sweep, loads them
+    given = {nm: k for k, nm in enumerate(K.factor_names() + [str(a) for a in As])}
+    kernel("hxhu_kept(t, x, u, lmd, p, keep, hx, hu)", [sol_nu], tg("hx", hx) + tg("hu", hz), given=given)
+    layout = list(K.loaded)
+    kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=layout,
+           extra_trig=frozenset(layout[len(given):]))
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], tg("out", f_dir))
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn],
            tg("hx", hx_dir) + tg("hu", hz_dir))
@@ -1294,5 +1344,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     plain("forcing(t, x, u, p, out)", tg("out", r))
     head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel, kernel_opt", "",
                         f"NA = {na}",
+                        f"NK = {len(layout)}",
+                        f"KEEP_NAMES = {tuple(layout)!r}",
                         "_SYMBOL = 'spacempc_' + __name__.replace('.', '_')", ""]
     return "\n".join(head + body) + _MATRIX_KERNELS

@@ -32,6 +32,11 @@ dl, hx, hu)``                               along ``(dt, dx, dz, dl)``
 ``g_ineq(t, x, u, p, out)``                 values of the inequalities ``g <= 0`` (zero if none)
 ==========================================  =================================================
 
+Implicit problems add ``f_keep(t, x, u, p, out, keep)`` and ``hxhu_kept(t, x, u, lmd, p, keep,
+hx, hu)`` and the size ``NK``: the stage cache of the single-shooting sweeps (``f`` that leaves
+the stage's factorisation, accelerations and ``sin``/``cos`` pairs in ``keep``, and ``hxhu``
+that reads them; see :mod:`spacempc.solver.core.shooting`).
+
 An explicit problem module also sets ``HW_STAGE_ONLY``: whether the dummy/multiplier rows of
 ``H_z`` depend on the stage and ``p`` only (then multiple shooting condenses them from ``H_zz``
 without a kernel call per stage; the solver core assumes ``False`` where it is missing).

@@ -133,6 +133,12 @@ class NMPCController:
         self._LMD = np.zeros((N + 1, self.nx))
         self._vecs = np.zeros((5, N * self.nuc))
         self._xs = np.zeros((3, self.nx))
+        self._K = np.zeros((N, self._nkeep))
+
+    @property
+    def _nkeep(self) -> int:
+        """Values per stage of the sweeps' stage cache (implicit dynamics; 0 for explicit)."""
+        return int(getattr(self.problem.problem, "NK", 0))
 
     @property
     def dt(self) -> float:
@@ -161,7 +167,8 @@ class NMPCController:
     def residual(self, t: float, x) -> float:
         """``||F(U, x, t)||`` (the C/GMRES optimality function) of the current solution."""
         x = self._check_x(x)
-        return float(self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._vecs, self._xs))
+        return float(self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._K, self._vecs,
+                                         self._xs))
 
     @property
     def stages(self) -> np.ndarray:

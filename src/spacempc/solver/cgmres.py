@@ -17,13 +17,14 @@ __all__ = ["CGMRES", "UpdateStats"]
 SCRATCH_HEAD = 9  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, GMRES dimension, workspace length
 
 
-def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int):
+def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int, nkeep: int = 0):
     """The flat scratch buffer of a controller and its numpy views, in the layout that the
     compiled entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), ``X``, ``LMD``
     ``(N+1, nx)``, ``V`` ``(kmax+1, nk)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
-    ``small`` ``(4, kmax+1)``, ``xs`` ``(3, nx)``, ``D`` ``(2, N+1, nx)``, ``W`` ``(nw,)``."""
+    ``small`` ``(4, kmax+1)``, ``xs`` ``(3, nx)``, ``D`` ``(2, N+1, nx)``, ``W`` ``(nw,)``, ``K``
+    ``(N, nkeep)`` (the stage cache of implicit dynamics, ``solver/core/shooting.py``)."""
     shapes = [(N + 1, nx), (N + 1, nx), (kmax + 1, nk), (kmax + 1, kmax), (5, N * nuc), (4, kmax + 1), (3, nx),
-              (2, N + 1, nx), (nw,)]
+              (2, N + 1, nx), (nw,), (N, nkeep)]
     S = np.zeros(SCRATCH_HEAD + sum(int(np.prod(sh)) for sh in shapes))
     S[6:9] = (kmax, nk, nw)
     views, o = [S[0:6]], SCRATCH_HEAD
@@ -114,10 +115,10 @@ class CGMRES(NMPCController):
         # Python then unboxes 6-9 arguments instead of 13-16 (numba: ~0.2 us per array)
         nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
         cfg = np.array(self._cfg, dtype=float)
-        self._S, views = scratch_views(N, kmax, nk, nw, self.nx, self.nuc)
+        self._S, views = scratch_views(N, kmax, nk, nw, self.nx, self.nuc, self._nkeep)
         self._S[: cfg.size] = cfg
         (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
-         self._W) = views
+         self._W, self._K) = views
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
@@ -149,7 +150,8 @@ class CGMRES(NMPCController):
 
     def _sync(self, t, x) -> None:
         """Multiple shooting: states and costates from the single-shooting prediction of ``U``."""
-        self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self.p, self._cfg, self._xs[2], self._vecs[0])
+        self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self._K, self.p, self._cfg, self._xs[2],
+                                     self._vecs[0])
 
     # ------------------------------------------------------------------ solving
     def init(self, t: float, x, z0=None, solve: bool | None = None) -> None:
@@ -319,7 +321,8 @@ class CGMRES(NMPCController):
                 if r <= tol or not np.isfinite(r):
                     break
                 U0 = self.U.copy()
-                core.newton_step(t, x, self.U, self.p, self._cfg, self._X, self._LMD, V, Hm, self._vecs, small, self._xs)
+                core.newton_step(t, x, self.U, self.p, self._cfg, self._X, self._LMD, self._K, V, Hm, self._vecs, small,
+                                 self._xs)
                 if safeguarded:
                     step = self.U - U0
                     Z0, dZ = U0.reshape(self._N, self.nuc), step.reshape(self._N, self.nuc)

@@ -361,7 +361,8 @@ class IpoptNMPC(NMPCController):
 
     def _warm_start_from_U(self, t: float, x: np.ndarray):
         """Primal-dual start from the stages ``U``: states and costates swept for the new ``x``."""
-        self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._vecs, self._xs)
+        self._core.residual(float(t), x, self.U, self.p, self._cfg, self._X, self._LMD, self._K, self._vecs,
+                            self._xs)
         S = self.U.reshape(self._N, self.nuc)
         w = np.empty(self._nw)
         w[self._iz.ravel()] = S[:, : self.nz].ravel()

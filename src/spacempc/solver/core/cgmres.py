@@ -3,7 +3,8 @@
 Settings vector ``cfg``: ``(T_f, alpha, h, zeta, dt, breakdown_tol)``.
 Work arrays: ``X``, ``LMD`` ``(N+1, NX)``; ``V`` ``(kmax+1, n)``; ``Hm`` ``(kmax+1, kmax)``;
 ``vecs`` ``(5, n)`` = (F0, Uw, Fw, Utmp, w) in :func:`update`; ``small`` ``(4, kmax+1)`` = (cs, sn, g, y);
-``xs`` ``(3, NX)`` = (dx, x1, fbuf).  ``n = N * NUC``.
+``xs`` ``(3, NX)`` = (dx, x1, fbuf); ``K`` ``(N, NK)`` the stage cache of :mod:`shooting`.
+``n = N * NUC``.
 """
 
 import math
@@ -16,7 +17,7 @@ from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
 from .linear import HW_STAGE_ONLY, apply_pinv, base_values, carve, condensation, sweep, sweep_condensed, sweep_single_exact
 from .problem import NU, NUC, NV, NX, f, hvv
-from .shooting import F, F_store
+from .shooting import NK, F, F_store
 from .views import cube, mat, row, seg
 
 
@@ -97,8 +98,9 @@ HEAD = 9  # scratch header: cfg (6 entries), kmax, GMRES dimension, workspace le
 @njit(cache=True, inline="always")
 def scratch(S, N):
     """Views of the flat scratch buffer ``S`` of a controller with grid ``N``:
-    ``(cfg, X, LMD, V, Hm, vecs, small, xs, D, W)`` (shapes in the module docstring; ``D``
-    ``(2, N+1, NX)``, ``W`` the linear-sweep workspace). One buffer instead of ten arrays keeps
+    ``(cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K)`` (shapes in the module docstring; ``D``
+    ``(2, N+1, NX)``, ``W`` the linear-sweep workspace, ``K`` ``(N, NK)`` the stage cache of
+    :mod:`shooting`). One buffer instead of ten arrays keeps
     the compiled entries' argument lists short: numba unboxes every array argument of a call
     from Python (~0.2 us each). The views are borrowed (:mod:`views`): they live only inside the
     compiled update that carved them, and ``S`` is its argument. The Python side holds numpy
@@ -125,11 +127,13 @@ def scratch(S, N):
     D = cube(S, o, 2, N + 1, NX)
     o += 2 * (N + 1) * NX
     W = seg(S, o, nw)
-    return cfg, X, LMD, V, Hm, vecs, small, xs, D, W
+    o += nw
+    K = mat(S, o, N, NK)
+    return cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, out):
+def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, K, V, Hm, vecs, small, fbuf, tol, out):
     """``out += delta`` with delta from GMRES(kmax) on ``A delta = r``,
     ``A v = (F(U + h v, xs_, ts) - Fbase) / h``. Returns the Krylov vectors used."""
     n = U.shape[0]
@@ -148,7 +152,7 @@ def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, V, Hm, vecs, small, fbu
     for k in range(kmax):
         for i in range(n):
             Utmp[i] = U[i] + h * V[k, i]
-        F(Utmp, xs_, ts, Ts, p, X, LMD, fbuf, w)
+        F(Utmp, xs_, ts, Ts, p, X, LMD, K, fbuf, w)
         for i in range(n):
             w[i] = (w[i] - Fbase[i]) * inv_h
         m = k + 1
@@ -159,7 +163,7 @@ def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, V, Hm, vecs, small, fbu
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
+def update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs):
     """Advance ``U(t) -> U(t + dt)`` in place, solving ``F_U dU = -zeta F - F_x x' - F_t``
     by forward differences and GMRES warm-started at the previous ``dU``.
 
@@ -196,26 +200,26 @@ def update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     f(t, x, U[0:NUC], p, dx)
     for j in range(NX):
         x1[j] = x[j] + h * dx[j]
-    F(U, x, t, T, p, X, LMD, fbuf, F0)
+    F(U, x, t, T, p, X, LMD, K, fbuf, F0)
     res = norm(F0)
     lmax = max_abs(LMD)
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     for i in range(n):
         Uw[i] = U[i] + h * dU[i]
-    F(Uw, x1, t1, T1, p, X, LMD, fbuf, Fw)
+    F(Uw, x1, t1, T1, p, X, LMD, K, fbuf, Fw)
     # residual of the warm start, -zeta F0 - (Fw - F0) / h, written over F0
     r = F0
     inv_h = 1.0 / h
     for i in range(n):
         r[i] = -zeta * F0[i] - (Fw[i] - F0[i]) * inv_h
-    m = krylov_solve(Uw, x1, t1, T1, Fw, r, h, p, X, LMD, V, Hm, vecs, small, fbuf, tol, dU)
+    m = krylov_solve(Uw, x1, t1, T1, Fw, r, h, p, X, LMD, K, V, Hm, vecs, small, fbuf, tol, dU)
     for i in range(n):
         U[i] += dt * dU[i]
     return res, m, max_abs(U), lmax, cmin, cfrac
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def newton_step(t, x, U, p, cfg, X, LMD, V, Hm, vecs, small, xs):
+def newton_step(t, x, U, p, cfg, X, LMD, K, V, Hm, vecs, small, xs):
     """One Newton–GMRES step on ``F(U, x, t) = 0`` at fixed ``(t, x)``, in place.
 
     Returns ``(||F|| before the step, Krylov vectors used)``.
@@ -225,23 +229,23 @@ def newton_step(t, x, U, p, cfg, X, LMD, V, Hm, vecs, small, xs):
     n = U.shape[0]
     F0 = vecs[0]
     r = vecs[1]
-    F(U, x, t, T, p, X, LMD, xs[2], F0)
+    F(U, x, t, T, p, X, LMD, K, xs[2], F0)
     for i in range(n):
         r[i] = -F0[i]
     delta = vecs[2]
     for i in range(n):
         delta[i] = 0.0
-    m = krylov_solve(U, x, t, T, F0, r, h, p, X, LMD, V, Hm, vecs, small, xs[2], cfg[5], delta)
+    m = krylov_solve(U, x, t, T, F0, r, h, p, X, LMD, K, V, Hm, vecs, small, xs[2], cfg[5], delta)
     for i in range(n):
         U[i] += delta[i]
     return norm(F0), m
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def residual(t, x, U, p, cfg, X, LMD, vecs, xs):
+def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
     """``||F(U, x, t)||`` (fills ``vecs[0]`` with F, ``X``/``LMD`` with the prediction)."""
     T = horizon_length(t, cfg[0], cfg[1])
-    F(U, x, t, T, p, X, LMD, xs[2], vecs[0])
+    F(U, x, t, T, p, X, LMD, K, xs[2], vecs[0])
     return norm(vecs[0])
 
 
@@ -306,7 +310,7 @@ def krylov_condensed(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD):
+def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K):
     """Single shooting with exact directional derivatives: the continuation linearised by
     :func:`linear.sweep_single_exact`, GMRES over every stage row ``(u, v, mu)``, warm-started
     at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
@@ -325,7 +329,7 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     T = horizon_length(t, cfg[0], cfg[1])
     Tdot = horizon_rate(t, cfg[0], cfg[1])
     # X, LMD follow from U: the residuals RX = RL of multiple shooting stay zero (never written)
-    F_store(U, x, t, T, p, X, LMD, ws[0], ws[1], RU)
+    F_store(U, x, t, T, p, X, LMD, K, ws[0], ws[1], RU)
     for j in range(NX):
         ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
     lmax = max_abs(LMD)
@@ -408,30 +412,30 @@ def update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, m
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def sync_trajectories(t, x, U, X, LMD, p, cfg, fbuf, out):
+def sync_trajectories(t, x, U, X, LMD, K, p, cfg, fbuf, out):
     """Set ``X``, ``LMD`` to the single-shooting prediction of ``U`` (multiple-shooting start)."""
     T = horizon_length(t, cfg[0], cfg[1])
-    F(U, x, t, T, p, X, LMD, fbuf, out)
+    F(U, x, t, T, p, X, LMD, K, fbuf, out)
     return norm(out)
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def step_fd(t, x, U, dU, p, S):
     """:func:`update` with its scratch carved from the flat buffer ``S`` (:func:`scratch`)."""
-    cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
-    return update(t, x, U, dU, p, cfg, X, LMD, V, Hm, vecs, small, xs)
+    cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
+    return update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs)
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def step_single_exact(t, x, U, dU, p, S):
     """:func:`update_single_exact` with its scratch carved from ``S`` (:func:`scratch`)."""
-    cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
-    return update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD)
+    cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
+    return update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K)
 
 
 @njit(cache=True, fastmath=FASTMATH)
 def step_multiple(t, x, U, dU, p, S, X, LMD, mode):
     """:func:`update_multiple` with its scratch carved from ``S`` (:func:`scratch`); ``X``,
     ``LMD`` are the controller's state and costate unknowns."""
-    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W = scratch(S, U.shape[0] // NUC)
+    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
     return update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode)
