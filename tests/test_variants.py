@@ -68,6 +68,51 @@ def test_multiple_shooting_step_equals_single_shooting_at_a_consistent_point(der
     np.testing.assert_allclose(res["multiple"], res["single"], rtol=tol, atol=tol * np.abs(res["single"]).max())
 
 
+def test_fd_update_is_the_newton_step_of_the_difference_continuation_at_the_warm_start():
+    """single/fd with a full Krylov space: the new rate solves the forward-difference
+    continuation (F(U + h dU', x1, t1) - F(U, x, t)) / h = -zeta F linearised at the warm start
+    Uw = U + h dU (products differenced against F(Uw, x1, t1)); numpy.linalg.solve on the same
+    differences along unit vectors gives it to O(h) (F is nonlinear in the dummies, so products
+    along GMRES's directions differ at that order). The form with products at (U, x1, t1)
+    (autogenu's, one evaluation of F more) is farther off: with h = 1e-4 the two differ by about
+    9e-6 relative, and the update lies within 2e-6 of the warm-start form."""
+    ocp = rigid_body()
+    x = np.array([2.0, 0.3])
+    c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=6, kmax=40, h=1e-4))
+    c.init(0.0, x)
+    for k in range(30):  # a running controller with a nonzero rate
+        c.update(k * c.dt, x)
+    t = 30 * c.dt
+    U, dU = c.U.copy(), c.dU.copy()
+    sh, core = c.problem.core("shooting"), c._core
+    h, zeta, dt = c.settings.h, c.settings.zeta_value, c.settings.dt
+    n = U.size
+    X, LMD = np.zeros((c.N + 1, ocp.nx)), np.zeros((c.N + 1, ocp.nx))
+
+    def F(U_, x_, t_):
+        out = np.zeros(n)
+        sh.F(U_, x_, t_, core.horizon_length(t_, c.horizon.T_f, c.horizon.alpha), c.p, X, LMD, c._K,
+             np.zeros(ocp.nx), out)
+        return out
+
+    def jac(Ub, Fb):
+        return np.column_stack([(F(Ub + h * e, x1, t1) - Fb) / h for e in np.eye(n)])
+
+    xdot = np.zeros(ocp.nx)
+    c.problem.f(t, x, U[: c.nuc], c.p, xdot)
+    x1, t1 = x + h * xdot, t + h
+    F0, Uw = F(U, x, t), U + h * dU
+    Fw = F(Uw, x1, t1)
+    r0 = -zeta * F0 - (Fw - F0) / h
+    at_warm = dU + np.linalg.solve(jac(Uw, Fw), r0)
+    at_U = dU + np.linalg.solve(jac(U, F(U, x1, t1)), r0)
+    c.update(t, x)
+    scale = np.abs(at_warm).max()
+    err_warm, err_U = np.abs(c.dU - at_warm).max() / scale, np.abs(c.dU - at_U).max() / scale
+    assert err_warm < 3e-6 and err_warm < 0.5 * err_U, (err_warm, err_U)
+    np.testing.assert_allclose(c.U, U + dt * c.dU, rtol=1e-12, atol=1e-12)
+
+
 def _closed_loop(c, x, duration_s, m_kg=90.0):
     xs, us, res = [], [], []
     c.init(0.0, x)
