@@ -12,7 +12,7 @@ same OCP, N = 50, kmax = 5, dt = 0.01 s, growing horizon T_f = 2 s. Where the ti
 generated kernels' cost per call (``time.thread_time`` over a compiled loop, median of 7),
 their operation counts (multiplications/divisions, additions, ``sincos`` pairs, read from
 the kernels' printed bodies) and the kernels' share of an update (single/fd evaluates
-F = N (f + hxhu) 3 + kmax times per update).
+F = N (f_keep + hxhu_kept), the sweeps' kernels with the stage cache, kmax + 2 times per update).
 
     python benchmarks/bench_multibody.py --out benchmarks/results     # ~15 min on 2 cores
     python benchmarks/bench_multibody.py --systems 2 --duration 1     # one system, quick
@@ -33,7 +33,7 @@ import numpy as np
 
 SYSTEMS = {"1": (1, False), "2": (2, False), "3": (3, False), "2x2": (2, True)}
 KW = {"2x2": {"thrusters": 5, "wheel": "torque"}}
-KERNELS = ("f", "hxhu", "f_dir", "hxhu_dir")
+KERNELS = ("f", "hxhu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir")
 
 
 def _model(key):
@@ -54,9 +54,12 @@ def kernel_profile(prob) -> dict:
     dx, dz, dl = rng.normal(size=nx), rng.normal(size=nuc), rng.normal(size=nx)
     ox, oz, p = np.empty(nx), np.empty(nuc), prob.p_default
     f, hxhu, f_dir, hxhu_dir = pm.f, pm.hxhu, pm.f_dir, pm.hxhu_dir
+    f_keep, hxhu_kept = pm.f_keep, pm.hxhu_kept
+    keep = np.zeros(pm.NK)
+    f_keep(0.0, x, z, p, ox, keep)  # a stage cache of this point for hxhu_kept
 
     @njit
-    def loop(which, K, x, z, lm, dx, dz, dl, ox, oz, p):
+    def loop(which, K, x, z, lm, dx, dz, dl, ox, oz, p, keep):
         for _ in range(K):
             x[0] += 1e-12
             if which == 0:
@@ -64,6 +67,10 @@ def kernel_profile(prob) -> dict:
             elif which == 1:
                 hxhu(0.0, x, z, lm, p, ox, oz)
             elif which == 2:
+                f_keep(0.0, x, z, p, ox, keep)
+            elif which == 3:
+                hxhu_kept(0.0, x, z, lm, p, keep, ox, oz)
+            elif which == 4:
                 f_dir(0.0, x, z, p, 0.0, dx, dz, ox)
             else:
                 hxhu_dir(0.0, x, z, lm, p, 0.0, dx, dz, dl, ox, oz)
@@ -71,11 +78,11 @@ def kernel_profile(prob) -> dict:
     out = {}
     K = 4000
     for w, name in enumerate(KERNELS):
-        loop(w, 10, x, z, lm, dx, dz, dl, ox, oz, p)
+        loop(w, 10, x, z, lm, dx, dz, dl, ox, oz, p, keep)
         ts = []
         for _ in range(7):
             t0 = time.thread_time()
-            loop(w, K, x, z, lm, dx, dz, dl, ox, oz, p)
+            loop(w, K, x, z, lm, dx, dz, dl, ox, oz, p, keep)
             ts.append(time.thread_time() - t0)
         out[f"{name}_ns"] = 1e9 * float(np.median(ts)) / K
         out[f"{name}_ops"] = _ops(getattr(pm, f"_{name}_body", ""))
@@ -205,8 +212,8 @@ def main(argv=None) -> int:
             row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
             row["ipopt_cpu_us"] = cpu_update_us(ip, res, n=5)
         row["speedup_fd"] = row["ipopt_us"] / row["cg_fd_us"]
-        # the kernels' share of a single/fd update: (3 + kmax) F evaluations of N (f + hxhu)
-        row["kernel_share_fd"] = 8 * 50 * (row["f_ns"] + row["hxhu_ns"]) * 1e-3 / row["cg_fd_cpu_us"]
+        # the kernels' share of a single/fd update: kmax + 2 F evaluations of N (f_keep + hxhu_kept)
+        row["kernel_share_fd"] = 7 * 50 * (row["f_keep_ns"] + row["hxhu_kept_ns"]) * 1e-3 / row["cg_fd_cpu_us"]
         rows.append(row)
         print(row, flush=True)
 
@@ -261,12 +268,13 @@ def main(argv=None) -> int:
         "Where the time goes: generated kernels per call (ns, `time.thread_time` over a compiled loop, "
         "median of 7) and their operations (multiplications and divisions / additions and "
         "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
-        "single/fd update = 8 F evaluations x N (f + hxhu) / fd CPU us. In brackets after the "
+        "single/fd update = 7 F evaluations x N (f_keep + hxhu_kept, the sweeps' kernels with the "
+        "stage cache) / fd CPU us. In brackets after the "
         "counts: the operations of the kernel's derived parameters (parameter-only work, computed "
         "once when p changes, not per call).",
         "",
-        "| system | f ns (ops) | hxhu ns (ops) | f_dir ns (ops) | hxhu_dir ns (ops) | kernels' share of an fd update |",
-        "|---|---|---|---|---|---|",
+        "| system | " + " | ".join(f"{k} ns (ops)" for k in KERNELS) + " | kernels' share of an fd update |",
+        "|---|" + "---|" * len(KERNELS) + "---|",
     ]
     for r in rows:
         cells = [f"{r[k + '_ns']:.0f} ({'/'.join(str(v) for v in r[k + '_ops'])} "

@@ -97,16 +97,16 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
 
     @njit
     def run_F(n, t, x, U0, S, p):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U0.shape[0] // nuc)
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U0.shape[0] // nuc)
         T = hl(t, cfg[0], cfg[1])
         for _ in range(n):
-            F(U0, x, t, T, p, X, LMD, xs[2], vecs[0])
+            F(U0, x, t, T, p, X, LMD, K, xs[2], vecs[0])
 
     nk = N * (nu if multiple else nuc)
 
     @njit
     def run_arnoldi(n, U0, S):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W = scratch(S, U0.shape[0] // nuc)
+        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U0.shape[0] // nuc)
         r = np.sin(np.arange(nk) + 1.0)
         w = np.empty(nk)
         for _ in range(n):
@@ -127,7 +127,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
         @njit
         def run_piece(n, what, t, x, U0, dU0, X0, L0, S, p, mode):
             Nn = U0.shape[0] // nuc
-            cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W = scratch(S, Nn)
+            cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, Nn)
             h, zeta = cfg[2], cfg[3]
             ws, _ = carve(W, Nn)
             T, Tdot = hl(t, cfg[0], cfg[1]), hr(t, cfg[0], cfg[1])
