@@ -28,6 +28,11 @@ symbols that always appear together with the same coefficients, e.g. ``q1 + off1
 by a polynomial ``sincos`` (:data:`SINCOS_SOURCE`, accurate to about one unit in the last
 place). A two-link servicer's dynamics kernel needs 7 pairs instead of 28 library calls.
 
+The stage cache: in the single-shooting sweeps the backward sweep's ``H_x``, ``H_z`` are taken at
+the forward sweep's ``(t_i, x_i, u_i)``. ``f_keep`` stores ``L``, ``1/D``, ``a`` and the
+``sin``/``cos`` pairs (``NK`` values, ``KEEP_NAMES``) in a row ``keep``, each right after it is
+computed; ``hxhu_kept`` reads them at each use and evaluates neither ``M`` nor ``r``.
+
 The large implicit kernels are compiled as separate functions (no ``inline="always"``): a call
 costs a few nanoseconds next to their hundreds, and inlining them into each solver loop that
 calls them made numba compile every copy again.
