@@ -6,7 +6,8 @@ runs the paper's scenarios in closed loop with ideal actuators and records the w
 public ``update(t, x)``. The table gives the median over rounds of the per-round medians, and
 the ratio this tree / base.
 
-Run: ``python benchmarks/compare_commits.py --base 9077367`` (about 3 minutes, more with
+``--set KEY=VALUE`` overrides a scenario key on both sides (e.g. the planar scenarios at one
+``solver.kmax``). Run: ``python benchmarks/compare_commits.py --base 9077367`` (about 3 minutes, more with
 compiling). Used for the cost of issue 8's changes (no ``reassoc`` fast-math, scaled FD steps)
 and for issue 13's (``--base f21fe2a --N 50,100``; the last two columns are each variant's
 time over single/fd's on the same side, scenario and N).
@@ -38,9 +39,10 @@ import spacempc as smp
 from spacempc import scenario as sc
 
 
-def median_update(name, variant, N, n, supervised=False):
+def median_update(name, variant, N, n, supervised=False, overrides=()):
     shoot, der = variant.split("/")
-    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}"])
+    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}",
+                       *overrides])
     ocp = sc.build_ocp(s)
     ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
     if supervised:
@@ -63,7 +65,9 @@ def median_update(name, variant, N, n, supervised=False):
 PROBE = MEDIAN_UPDATE + r'''
 names, variants, n = sys.argv[1].split(","), sys.argv[2].split(","), int(sys.argv[3])
 Ns = [int(v) for v in sys.argv[4].split(",")]
-print(json.dumps({f"{name} N={N} {v}": median_update(name, v, N, n) for name in names for N in Ns for v in variants}))
+over = json.loads(sys.argv[5]) if len(sys.argv) > 5 else []
+print(json.dumps({f"{name} N={N} {v}": median_update(name, v, N, n, overrides=over)
+                  for name in names for N in Ns for v in variants}))
 '''
 
 
@@ -76,8 +80,9 @@ def run_probe(src: Path, cache: Path, probe: str, *args) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def _probe(src: Path, cache: Path, names, variants, n, Ns) -> dict:
-    return run_probe(src, cache, PROBE, ",".join(names), ",".join(variants), n, ",".join(map(str, Ns)))
+def _probe(src: Path, cache: Path, names, variants, n, Ns, overrides=()) -> dict:
+    return run_probe(src, cache, PROBE, ",".join(names), ",".join(variants), n, ",".join(map(str, Ns)),
+                     json.dumps(list(overrides)))
 
 
 def main(argv=None) -> int:
@@ -88,6 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", default="direct,cooperative")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--N", default="50", help="horizon grid sizes, comma separated (default 50)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override for both sides (repeatable), e.g. --set solver.kmax=5")
     ap.add_argument("--caches", help="folder for the two sides' kernel caches, kept between runs "
                     "(default: a temporary one, so both sides compile first)")
     a = ap.parse_args(argv)
@@ -100,11 +107,11 @@ def main(argv=None) -> int:
         try:
             sides = {"base": (base_tree / "src", caches / "cache-base"), "this": (ROOT / "src", caches / "cache-this")}
             for src, cache in sides.values():  # compile once, outside the timed rounds
-                _probe(src, cache, names, variants, 10, Ns[:1])
+                _probe(src, cache, names, variants, 10, Ns[:1], a.set)
             runs = {k: [] for k in sides}
             for _ in range(a.rounds):
                 for k, (src, cache) in sides.items():
-                    runs[k].append(_probe(src, cache, names, variants, a.samples, Ns))
+                    runs[k].append(_probe(src, cache, names, variants, a.samples, Ns, a.set))
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base_tree)], check=False)
     load = os.getloadavg()
