@@ -7,7 +7,8 @@ public ``update(t, x)``. The table gives the median over rounds of the per-round
 the ratio this tree / base.
 
 ``--set KEY=VALUE`` overrides a scenario key on both sides (e.g. the planar scenarios at one
-``solver.kmax``). Run: ``python benchmarks/compare_commits.py --base 9077367`` (about 3 minutes, more with
+``solver.kmax``); ``--scenarios servicer2`` (1-3 links) runs bench_multibody's servicer instead
+(N from ``--N``, kmax 5, from rest toward its target). Run: ``python benchmarks/compare_commits.py --base 9077367`` (about 3 minutes, more with
 compiling). Used for the cost of issue 8's changes (no ``reassoc`` fast-math, scaled FD steps)
 and for issue 13's (``--base f21fe2a --N 50,100``; the last two columns are each variant's
 time over single/fd's on the same side, scenario and N).
@@ -41,15 +42,22 @@ from spacempc import scenario as sc
 
 def median_update(name, variant, N, n, supervised=False, overrides=()):
     shoot, der = variant.split("/")
-    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal", f"solver.N={N}",
-                       *overrides])
-    ocp = sc.build_ocp(s)
-    ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
+    if name.startswith("servicer"):  # servicer1..3: spacempc.multibody.examples (bench_multibody's)
+        from spacempc.multibody.examples import servicer_ocp
+        ocp = servicer_ocp(int(name[8:])).ocp
+        ctrl = smp.CGMRES(ocp, smp.Horizon(2.0, 1.0),
+                          smp.SolverSettings(dt=0.01, N=N, kmax=5, shooting=shoot, derivatives=der))
+        x = np.zeros(ocp.nx)
+    else:
+        s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal",
+                           f"solver.N={N}", *overrides])
+        ocp = sc.build_ocp(s)
+        ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
+        x = np.array(s.task.x0, dtype=float)
     if supervised:
         from spacempc.solver.supervisor import Supervisor
         ctrl = Supervisor(ctrl)
     plant = smp.RK4Plant(ocp)
-    x = np.array(s.task.x0, dtype=float)
     dt = ctrl.dt
     ctrl.init(0.0, x)
     ts = np.empty(n)
