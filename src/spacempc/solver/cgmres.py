@@ -17,7 +17,7 @@ __all__ = ["CGMRES", "UpdateStats"]
 SCRATCH_HEAD = 9  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, GMRES dimension, workspace length
 
 
-def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int, nkeep: int = 0):
+def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int, nkeep: int):
     """The flat scratch buffer of a controller and its numpy views, in the layout that the
     compiled entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), ``X``, ``LMD``
     ``(N+1, nx)``, ``V`` ``(kmax+1, nk)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
@@ -119,6 +119,8 @@ class CGMRES(NMPCController):
         self._S[: cfg.size] = cfg
         (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
          self._W, self._K) = views
+        if getattr(self._core, "NK", 0) != self._nkeep:  # pragma: no cover - guards the stage-cache slab
+            raise RuntimeError(f"stage cache layout mismatch: core NK {self._core.NK} != problem NK {self._nkeep}")
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
