@@ -18,7 +18,8 @@ import subprocess
 from pathlib import Path
 
 import spacempc
-from spacempc.runs import _as_scenario, run_scenario
+from spacempc import scenario as sc
+from spacempc.runs import run_scenario
 from spacempc.studies.bench import closed_loop_cost
 
 
@@ -39,7 +40,7 @@ def main(argv=None) -> None:
     for name in a.scenarios.split(","):
         for kind in ("ideal", None):
             over = list(a.set) + ([f"actuator.kind={kind}"] if kind else [])
-            s = _as_scenario(name, over)
+            s = sc.load(name, over)
             r = run_scenario(s)
             print(f"| {name} | {kind or s.actuator.kind} | {closed_loop_cost(r, s):.12g} |")
 

@@ -41,6 +41,7 @@ calls them made numba compile every copy again.
 from __future__ import annotations
 
 import math
+import re
 
 import sympy as sp
 import symengine as se
@@ -973,10 +974,9 @@ class _Kernel:
         if lift is not None:
             self.pre = lift.lines(self.trig.closure(used | set(extra_trig)), ind)
             have = set(self.pre[1])
-        self.trig_used = {v for v in self.trig.dth if v.name in used and v.name not in have}
         loads = dict(given or {})
-        if given is not None:  # and every pair the expressions read, after the given names
-            for name in sorted(v.name for v in self.trig_used):
+        if given is not None:  # and every (non-parameter) pair the expressions read, after them
+            for name in sorted(v.name for v in self.trig.dth if v.name in used and v.name not in have):
                 loads[name] = len(loads)
         self.loaded = list(loads)
         lines: list[str] = self.trig.lines(used | set(extra_trig), ind, have | set(loads))
@@ -1007,8 +1007,6 @@ class _Kernel:
         if loads:
             # read where used (a load per use), not copied into locals at the start: a hundred
             # values live through the whole kernel spill to the stack (as derived parameters did)
-            import re
-
             pat = re.compile(r"\b(" + "|".join(re.escape(nm) for nm in loads) + r")\b")
             lines = [pat.sub(lambda m: f"keep[{loads[m.group(1)]}]", ln) for ln in lines]
         if store:

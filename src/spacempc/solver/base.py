@@ -137,8 +137,9 @@ class NMPCController:
 
     @property
     def _nkeep(self) -> int:
-        """Values per stage of the sweeps' stage cache (implicit dynamics; 0 for explicit)."""
-        return int(getattr(self.problem.problem, "NK", 0))
+        """Values per stage of the sweeps' stage cache (implicit dynamics; 0 for explicit): the
+        compiled core's own ``NK``, with which it carves the slab."""
+        return int(self._core.NK)
 
     @property
     def dt(self) -> float:

@@ -119,8 +119,6 @@ class CGMRES(NMPCController):
         self._S[: cfg.size] = cfg
         (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
          self._W, self._K) = views
-        if getattr(self._core, "NK", 0) != self._nkeep:  # pragma: no cover - guards the stage-cache slab
-            raise RuntimeError(f"stage cache layout mismatch: core NK {self._core.NK} != problem NK {self._nkeep}")
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
