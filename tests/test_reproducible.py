@@ -70,6 +70,47 @@ def test_cold_and_warm_cache_runs_are_bit_identical(tmp_path, shooting, derivati
     assert (cold["status"] == warm["status"]).all()
 
 
+MULTIBODY_SCRIPT = textwrap.dedent('''
+    import sys
+    import numpy as np
+    import spacempc as smp
+    from spacempc.multibody.examples import servicer_ocp
+
+    out = sys.argv[1]
+    ocp = servicer_ocp(1, name="serv1_repro").ocp
+    settings = smp.SolverSettings(dt=0.01, N=20, kmax=3, shooting="single", derivatives="fd")
+    ctrl = smp.CGMRES(ocp, smp.Horizon(1.0, 1.0), settings)
+    result = smp.simulate(ctrl, smp.RK4Plant(ocp), smp.Ideal(), x0=np.zeros(ocp.nx), duration_s=2.0)
+    result.save(out)
+''')
+
+
+def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
+    """The implicit models' LLVM IR kernels are compiled with ``reassoc`` (``_jit.IR_FASTMATH``):
+    standalone C callbacks, called by symbol and never inlined, so the machine code a process
+    compiles is the code it caches. A servicer with a 1-link arm, 200 closed-loop samples: the
+    run that compiled its kernels and the run that loaded them agree to the last bit. (This loop
+    is sensitive: with and without ``reassoc`` its inputs differ by 1e-2 N m within 2 s.)"""
+    from spacempc._jit import FASTMATH, IR_FASTMATH
+
+    assert "reassoc" in IR_FASTMATH and "reassoc" not in FASTMATH
+    cache = tmp_path / "cache"
+    runs = []
+    for name in ("cold", "warm"):
+        out = tmp_path / name
+        env = dict(os.environ, SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+        subprocess.run([sys.executable, "-c", MULTIBODY_SCRIPT, str(out)], check=True, env=env,
+                       capture_output=True, timeout=600)
+        runs.append(pd.read_csv(out / "trajectory.csv").drop(columns=["update_time_s"]))
+    cold, warm = runs
+    assert len(cold) == 200 and list(cold.columns) == list(warm.columns)
+    num = cold.select_dtypes("number").columns
+    a, b = cold[num].to_numpy(), warm[num].to_numpy()
+    differ = np.flatnonzero((a != b).any(axis=1))
+    assert differ.size == 0, (f"cold and warm runs differ from sample {differ[0]} on "
+                              f"(max |diff| {np.abs(a - b).max():.3g})")
+
+
 KERNEL_PROBE = textwrap.dedent('''
     import numpy as np
     from spacempc import _jit

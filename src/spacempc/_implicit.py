@@ -1273,7 +1273,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
             # derived parameters: computed when p changes (see ir_kernel), then loaded
             body.append(f"_{name}_pre = \"\"\"\n{pre_src}\n\"\"\"")
             body.append(f"_{name}_derived = {derived!r}")
-            body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(FASTMATH)), "
+            body.append(f"_{name}_ir = ir_kernel({name!r}, {tuple(args)!r}, _{name}_body, tuple(sorted(IR_FASTMATH)), "
                         f"_{name}_pre, _{name}_derived)")
             body.append("")
             body.append("")
@@ -1345,7 +1345,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     # the residual's pieces, for tests and diagnostics: M (full) and r
     plain("mass_matrix(t, x, p, out)", [(f"out[{i}, {j}]", Mel(i, j)) for i in range(na) for j in range(na)])
     plain("forcing(t, x, u, p, out)", tg("out", r))
-    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel, kernel_opt", "",
+    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel, kernel_opt", "from spacempc._jit import IR_FASTMATH", "",
                         f"NA = {na}",
                         f"NK = {len(layout)}",
                         f"KEEP_NAMES = {tuple(layout)!r}",

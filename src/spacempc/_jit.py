@@ -10,6 +10,10 @@ Fast-math without ``reassoc``, ``nnan`` and ``ninf``:
   compiled the kernels differed (by ~1e-9 from the first samples, enough to flip a cart-pole
   swing-up) from the same run in any later process. Without it a run is bit-identical whether
   its kernels were just compiled or loaded from the cache (``tests/test_reproducible.py``).
+* The implicit models' LLVM IR kernels do use ``reassoc`` (:data:`IR_FASTMATH`): each is compiled
+  on its own into a C callback that the solver calls by symbol, never inlined into a caller, so
+  there is no second compile that could regroup its sums differently. The same test checks a
+  multibody model's cold and warm runs bit for bit.
 * ``nnan`` and ``ninf`` are left out so that the NaN and infinity checks (solver failure
   detection) stay valid.
 
@@ -35,7 +39,16 @@ from pathlib import Path
 
 FASTMATH = {"contract", "arcp", "nsz", "afn"}
 
-__all__ = ["FASTMATH", "KERNEL_DIGEST", "KERNEL_SOURCES", "cache_root", "kernel_cache_dir", "njit_cached"]
+#: Flags of the implicit models' LLVM IR kernels (:func:`spacempc._implicit.ir_kernel`):
+#: :data:`FASTMATH` and ``reassoc``. These kernels are compiled standalone, each from its own IR
+#: into a C callback (``cfunc``) that the solver calls by symbol and never inlines, so the machine
+#: code a process just compiled is the one it caches, and a rerun computes the same bits
+#: (``tests/test_reproducible.py`` checks a multibody model cold and warm). ``reassoc`` lets LLVM
+#: regroup their long sums of products: ``f_keep`` + ``hxhu_kept`` of ``planar_cooperative`` ran
+#: ~5 % faster (``benchmarks/bench_planar.py``).
+IR_FASTMATH = FASTMATH | {"reassoc"}
+
+__all__ = ["FASTMATH", "IR_FASTMATH", "KERNEL_DIGEST", "KERNEL_SOURCES", "cache_root", "kernel_cache_dir", "njit_cached"]
 
 
 def cache_root() -> Path:
