@@ -7,6 +7,7 @@ The model is a cart-pole swing-up: with fast-math reassociation the cold and war
 very test differed from the 131st sample on (and the pendulum fell in one, swung up in the other).
 """
 
+import json
 import os
 import subprocess
 import sys
@@ -71,18 +72,40 @@ def test_cold_and_warm_cache_runs_are_bit_identical(tmp_path, shooting, derivati
 
 
 MULTIBODY_SCRIPT = textwrap.dedent('''
+    import json
     import sys
     import numpy as np
     import spacempc as smp
+    from spacempc.codegen import compile_ocp
     from spacempc.multibody.examples import servicer_ocp
 
-    out = sys.argv[1]
+    out, derivatives = sys.argv[1:3]
     ocp = servicer_ocp(1, name="serv1_repro").ocp
-    settings = smp.SolverSettings(dt=0.01, N=20, kmax=3, shooting="single", derivatives="fd")
+    mod = compile_ocp(ocp).problem
+
+    def compiled():
+        return sorted(k[1:-2] for k in dir(mod) if k.endswith("_k") and getattr(mod, k).compiled)
+
+    at_import = compiled()
+    settings = smp.SolverSettings(dt=0.01, N=20, kmax=3, shooting="single", derivatives=derivatives)
     ctrl = smp.CGMRES(ocp, smp.Horizon(1.0, 1.0), settings)
     result = smp.simulate(ctrl, smp.RK4Plant(ocp), smp.Ideal(), x0=np.zeros(ocp.nx), duration_s=2.0)
     result.save(out)
+    print(json.dumps({"at_import": at_import, "after": compiled()}))
 ''')
+
+#: The IR kernels a closed loop of single shooting with finite differences compiles: the stage
+#: cache, the plant's f, the initialisation's gradient and Hessian, and f_dir (simulate's check of
+#: the prediction step takes f_x); hxhu_dir (most of the generated code) and plain hxhu are left out.
+FD_KERNELS = ["f", "f_dir", "f_keep", "hu", "hu_dirz", "hxhu_kept"]
+
+
+def _mb_run(tmp_path, cache, name, derivatives="fd"):
+    out = tmp_path / name
+    env = dict(os.environ, SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, "-c", MULTIBODY_SCRIPT, str(out), derivatives], check=True, env=env,
+                       capture_output=True, text=True, timeout=600)
+    return pd.read_csv(out / "trajectory.csv").drop(columns=["update_time_s"]), json.loads(r.stdout.splitlines()[-1])
 
 
 def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
@@ -90,25 +113,30 @@ def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
     standalone C callbacks, called by symbol and never inlined, so the machine code a process
     compiles is the code it caches. A servicer with a 1-link arm, 200 closed-loop samples: the
     run that compiled its kernels and the run that loaded them agree to the last bit. (This loop
-    is sensitive: with and without ``reassoc`` its inputs differ by 1e-2 N m within 2 s.)"""
+    is sensitive: with and without ``reassoc`` its inputs differ by 1e-2 N m within 2 s.)
+
+    The callbacks compile when first needed (``_implicit.LazyKernel``): the cold fd run compiles
+    only the kernels it calls, the warm one loads exactly those at import (its solver, loaded
+    from numba's cache, calls them by symbol), and an exact run compiles the directional ones."""
     from spacempc._jit import FASTMATH, IR_FASTMATH
 
     assert "reassoc" in IR_FASTMATH and "reassoc" not in FASTMATH
     cache = tmp_path / "cache"
-    runs = []
-    for name in ("cold", "warm"):
-        out = tmp_path / name
-        env = dict(os.environ, SPACEMPC_CACHE_DIR=str(cache), MPLBACKEND="Agg")
-        subprocess.run([sys.executable, "-c", MULTIBODY_SCRIPT, str(out)], check=True, env=env,
-                       capture_output=True, timeout=600)
-        runs.append(pd.read_csv(out / "trajectory.csv").drop(columns=["update_time_s"]))
-    cold, warm = runs
+    cold, kc = _mb_run(tmp_path, cache, "cold")
+    warm, kw = _mb_run(tmp_path, cache, "warm")
+    assert kc == {"at_import": [], "after": FD_KERNELS}
+    assert kw == {"at_import": FD_KERNELS, "after": FD_KERNELS}
     assert len(cold) == 200 and list(cold.columns) == list(warm.columns)
     num = cold.select_dtypes("number").columns
     a, b = cold[num].to_numpy(), warm[num].to_numpy()
     differ = np.flatnonzero((a != b).any(axis=1))
     assert differ.size == 0, (f"cold and warm runs differ from sample {differ[0]} on "
                               f"(max |diff| {np.abs(a - b).max():.3g})")
+    exact, ke = _mb_run(tmp_path, cache, "exact", "exact")
+    assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["hxhu_dir"])
+    assert (exact["status"] == "ok").all()
+    # the exact controller follows the same loop (its derivatives are the fd ones' limit)
+    assert np.abs(exact["s1b_x"] - cold["s1b_x"]).max() < 1e-3
 
 
 KERNEL_PROBE = textwrap.dedent('''

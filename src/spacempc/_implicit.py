@@ -872,16 +872,84 @@ class kernel_opt:
         return False
 
 
-def external_kernel(symbol: str, cf):
-    """Register the compiled C callback ``cf`` (a numba ``cfunc``) under ``symbol`` and return
-    the function type that calls it by that name. Callers then link a call, not the kernel's
-    code: numba optimises the IR of every callee again inside each caller's module, which for
-    the big implicit kernels cost more than compiling them."""
-    import llvmlite.binding as llb
-    from numba import types
+class LazyKernel:
+    """A generated kernel's C callback, compiled (or loaded from numba's cache) when first needed,
+    and the numba intrinsic ``call`` through which compiled code calls it by symbol.
 
-    llb.add_symbol(symbol, cf.address)
-    return types.ExternalFunction(symbol, cf._sig)
+    Callers link a call, not the kernel's code: numba optimises the IR of every callee again
+    inside each caller's module, which for the big implicit kernels cost more than compiling
+    them. The callback ``pyfunc`` (``types.void`` of float64 scalars and uint64 array addresses,
+    ``sig``) is compiled by ``numba.cfunc(sig, cache=True)`` at LLVM level ``opt``
+    (:class:`kernel_opt`), and its address registered under ``symbol``
+    (``llvmlite.binding.add_symbol``):
+
+    * at import, if an earlier process compiled it (the marker ``<symbol>.compiled`` beside the
+      generated module: the cache then holds it and loading takes milliseconds);
+    * otherwise the first time numba *types* a function that calls it, i.e. before any machine
+      code that references the symbol exists. A caller loaded from numba's cache was compiled,
+      and so typed, by an earlier process, which left the marker.
+
+    So a run compiles only the kernels its variant calls: single shooting with finite
+    differences never compiles the directional kernels ``f_dir``, ``hxhu_dir`` (most of a
+    multibody model's generated code)."""
+
+    def __init__(self, symbol: str, pyfunc, sig, opt: int, folder, cache: bool = True):
+        from pathlib import Path
+
+        self.symbol, self.pyfunc, self.sig, self.opt, self.cache = symbol, pyfunc, sig, int(opt), bool(cache)
+        # no folder (source executed without a file) or no cache: nothing to find later
+        self.marker = Path(folder) / f"{symbol}.compiled" if folder is not None and cache else None
+        self.cfunc = None
+        self.call = self._intrinsic()
+        if self.marker is not None and self.marker.exists():
+            self.ensure()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the callback is compiled (or loaded) in this process."""
+        return self.cfunc is not None
+
+    def ensure(self):
+        """Compile or load the callback and register its symbol (once per process)."""
+        if self.cfunc is not None:
+            return
+        import llvmlite.binding as llb
+        from numba import cfunc
+
+        with kernel_opt(self.opt):
+            cf = cfunc(self.sig, cache=self.cache)(self.pyfunc)
+        llb.add_symbol(self.symbol, cf.address)
+        self.cfunc = cf
+        if self.marker is not None:
+            try:
+                self.marker.touch()
+            except OSError:  # a read-only cache: every process compiles what it calls
+                pass
+
+    def _intrinsic(self):
+        from llvmlite import ir
+        from numba.core import cgutils
+        from numba.extending import intrinsic
+
+        kernel, sig = self, self.sig
+
+        def typer(typingctx, *args):
+            if len(args) != len(sig.args):
+                return None
+            kernel.ensure()  # before any code that calls the symbol is generated
+
+            def codegen(context, builder, sg, vals):
+                fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(a) for a in sig.args])
+                fn = cgutils.get_or_insert_function(builder.module, fnty, kernel.symbol)
+                builder.call(fn, vals)
+                return context.get_dummy_value()
+
+            return sig, codegen
+
+        names = [f"a{i}" for i in range(len(sig.args))]
+        ns: dict = {"typer": typer}
+        exec(f"def call(typingctx, {', '.join(names)}):\n    return typer(typingctx, {', '.join(names)})", ns)
+        return intrinsic(ns["call"])
 
 
 # ---------------------------------------------------------------------------------- kernels
@@ -1105,7 +1173,14 @@ def hxu(t, x, u, lmd, p, out):
 
 @njit(cache=True, fastmath=FASTMATH)
 def huu(t, x, u, lmd, p, out):
-    _h_cols(t, x, u, lmd, p, 1, np.empty((NX, NUC)), out)
+    dz = np.zeros(NUC)
+    col = np.empty(NUC)
+    for j in range(NUC):
+        dz[j] = 1.0
+        hu_dirz(t, x, u, lmd, p, dz, col)
+        dz[j] = 0.0
+        for i in range(NUC):
+            out[i, j] = col[i]
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -1243,6 +1318,36 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
 
     hx_dir = [hh_dir(w) for w in xs]
     hz_dir = [hh_dir(w) for w in zs]
+    # the same along dz alone (dt = 0, dx = 0, dl = 0), H_z's part only: the Hessian H_zz of
+    # the zero-horizon Newton initialisation, without compiling the full hxhu_dir
+    dirZ = dict(zip(zs, dzs))
+    dirZA = dirZ | dict(zip(As, das))
+    dMz = {(i, j): jvp(M[i][j], dirZ) for i in range(na) for j in range(i + 1)}
+
+    def dMzel(i, j):
+        return dMz[(i, j) if i >= j else (j, i)]
+
+    minus_dRz = [jvp(r[i], dirZ) - _add([dMzel(i, j) * As[j] for j in range(na)]) for i in range(na)]
+    Hha_dirz = [_add([lmd[k] * jvp(fa[k][j], dirZA) for k in range(nx)])
+                - _add([nus[i] * dMzel(i, j) for i in range(na)]) for j in range(na)]
+
+    def hh_dirz(w):
+        terms = [jvp(gG.get(w, zero), dirZ)]
+        for k in range(nx):
+            e = gf[k].get(w, zero)
+            if e != 0:
+                terms.append(lmd[k] * jvp(e, dirZA))
+        for i in range(na):
+            terms.append(-dns[i] * Rw(i, w))
+            acc = [-jvp(gr[i].get(w, zero), dirZ)]
+            for j in range(na):
+                e = gMel(i, j, w)
+                if e != 0:
+                    acc += [jvp(e, dirZ) * As[j], e * das[j]]
+            terms.append(-nus[i] * _add(acc))
+        return _add(terms)
+
+    hz_dirz = [hh_dirz(w) for w in zs]
     phix = [trig.diff(phi, v) for v in xs]
     phixx = [[trig.diff(e, v) for v in xs] for e in phix]
     phixt = [trig.diff(e, ts) for e in phix]
@@ -1277,13 +1382,13 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
                         f"_{name}_pre, _{name}_derived)")
             body.append("")
             body.append("")
-            body.append(f"with kernel_opt({1 if name.endswith('_dir') else 3}):")
-            body.append(f"    @cfunc(types.void({ctys}), cache=True)")
-            body.append(f"    def _{name}_c({', '.join(args)}):")
-            body.append(f"        _{name}_ir({', '.join(args)})")
+            body.append(f"def _{name}_c({', '.join(args)}):")
+            body.append(f"    _{name}_ir({', '.join(args)})")
             body.append("")
             body.append("")
-            body.append(f"_{name}_x = external_kernel(_SYMBOL + {'_' + name!r}, _{name}_c)")
+            body.append(f"_{name}_k = LazyKernel(_SYMBOL + {'_' + name!r}, _{name}_c, types.void({ctys}), "
+                        f"{1 if '_dir' in name else 3}, _HERE, cache=True)")
+            body.append(f"_{name}_x = _{name}_k.call")
             body.append("")
             body.append("")
             body.append('@njit(cache=True, fastmath=FASTMATH, inline="always")')
@@ -1340,14 +1445,16 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], tg("out", f_dir))
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn],
            tg("hx", hx_dir) + tg("hu", hz_dir))
+    kernel("hu_dirz(t, x, u, lmd, p, dz, hu)", [sol_a, sol_nu, (das, minus_dRz), (dns, Hha_dirz)], tg("hu", hz_dirz))
     plain("phix_dir(t, x, p, dt, dx, out)", tg("out", phix_dir))
     plain("g_ineq(t, x, u, p, out)", tg("out", g_ineq))
     # the residual's pieces, for tests and diagnostics: M (full) and r
     plain("mass_matrix(t, x, p, out)", [(f"out[{i}, {j}]", Mel(i, j)) for i in range(na) for j in range(na)])
     plain("forcing(t, x, u, p, out)", tg("out", r))
-    head = head(ocp) + ["from numba import cfunc, types", "from spacempc._implicit import address, external_kernel, ir_kernel, kernel_opt", "from spacempc._jit import IR_FASTMATH", "",
+    head = head(ocp) + ["from numba import types", "import os", "from spacempc._implicit import LazyKernel, address, ir_kernel", "from spacempc._jit import IR_FASTMATH", "",
                         f"NA = {na}",
                         f"NK = {len(layout)}",
                         f"KEEP_NAMES = {tuple(layout)!r}",
-                        "_SYMBOL = 'spacempc_' + __name__.replace('.', '_')", ""]
+                        "_SYMBOL = 'spacempc_' + __name__.replace('.', '_')",
+                        "_HERE = os.path.dirname(os.path.abspath(__file__)) if '__file__' in globals() else None", ""]
     return "\n".join(head + body) + _MATRIX_KERNELS
