@@ -117,7 +117,9 @@ def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
 
     The callbacks compile when first needed (``_implicit.LazyKernel``): the cold fd run compiles
     only the kernels it calls, the warm one loads exactly those at import (its solver, loaded
-    from numba's cache, calls them by symbol), and an exact run compiles the directional ones."""
+    from numba's cache, calls them through its pointer slots), a process that finds the solver
+    cached but no kernel marked compiles each kernel at its first call, and an exact run
+    compiles the directional ones."""
     from spacempc._jit import FASTMATH, IR_FASTMATH
 
     assert "reassoc" in IR_FASTMATH and "reassoc" not in FASTMATH
@@ -132,6 +134,14 @@ def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
     differ = np.flatnonzero((a != b).any(axis=1))
     assert differ.size == 0, (f"cold and warm runs differ from sample {differ[0]} on "
                               f"(max |diff| {np.abs(a - b).max():.3g})")
+    # a solver loaded from numba's cache in a process that did not compile the kernels it calls
+    # (another process wrote that cache after this one imported the module: parallel workers on
+    # an empty cache): each kernel compiles at its first call, and the run is the same
+    for marker in cache.glob("spacempc_gen_serv1_repro_*/*.compiled"):
+        marker.unlink()
+    late, kl = _mb_run(tmp_path, cache, "late")
+    assert kl == {"at_import": [], "after": FD_KERNELS}
+    assert (late[num].to_numpy() == a).all(), "a kernel compiled at its first call changed the run"
     exact, ke = _mb_run(tmp_path, cache, "exact", "exact")
     assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["hxhu_dir"])
     assert (exact["status"] == "ok").all()

@@ -874,32 +874,46 @@ class kernel_opt:
 
 class LazyKernel:
     """A generated kernel's C callback, compiled (or loaded from numba's cache) when first needed,
-    and the numba intrinsic ``call`` through which compiled code calls it by symbol.
+    and the numba intrinsic ``call`` through which compiled code calls it.
 
     Callers link a call, not the kernel's code: numba optimises the IR of every callee again
     inside each caller's module, which for the big implicit kernels cost more than compiling
     them. The callback ``pyfunc`` (``types.void`` of float64 scalars and uint64 array addresses,
     ``sig``) is compiled by ``numba.cfunc(sig, cache=True)`` at LLVM level ``opt``
-    (:class:`kernel_opt`), and its address registered under ``symbol``
-    (``llvmlite.binding.add_symbol``):
+    (:class:`kernel_opt`).
+
+    Compiled code calls it through a pointer slot of this process, registered at import under
+    the symbol ``<symbol>_ptr`` (``llvmlite.binding.add_symbol``): one load and an indirect call.
+    The slot holds the kernel's address once it is compiled, which happens
 
     * at import, if an earlier process compiled it (the marker ``<symbol>.compiled`` beside the
-      generated module: the cache then holds it and loading takes milliseconds);
-    * otherwise the first time numba *types* a function that calls it, i.e. before any machine
-      code that references the symbol exists. A caller loaded from numba's cache was compiled,
-      and so typed, by an earlier process, which left the marker.
+      generated module: numba's cache then holds it and loading takes milliseconds);
+    * otherwise the first time numba *types* a function that calls it, i.e. before that
+      function's machine code exists.
+
+    Until then the slot holds a ctypes callback that compiles the kernel, fills the slot and runs
+    it. It is reached only by a caller loaded from numba's cache that another process wrote after
+    this one imported the module (parallel campaign workers on an empty cache): such code calls
+    the kernel without having been typed here.
 
     So a run compiles only the kernels its variant calls: single shooting with finite
-    differences never compiles the directional kernels ``f_dir``, ``hxhu_dir`` (most of a
-    multibody model's generated code)."""
+    differences never compiles ``hxhu_dir`` (most of a multibody model's generated code)."""
 
     def __init__(self, symbol: str, pyfunc, sig, opt: int, folder, cache: bool = True):
+        import ctypes
         from pathlib import Path
+
+        import llvmlite.binding as llb
+        from numba import types
 
         self.symbol, self.pyfunc, self.sig, self.opt, self.cache = symbol, pyfunc, sig, int(opt), bool(cache)
         # no folder (source executed without a file) or no cache: nothing to find later
         self.marker = Path(folder) / f"{symbol}.compiled" if folder is not None and cache else None
         self.cfunc = None
+        ctys = [ctypes.c_double if a == types.float64 else ctypes.c_uint64 for a in sig.args]
+        self._on_demand = ctypes.CFUNCTYPE(None, *ctys)(self._first_call)
+        self.slot = ctypes.c_void_p(ctypes.cast(self._on_demand, ctypes.c_void_p).value)
+        llb.add_symbol(f"{symbol}_ptr", ctypes.addressof(self.slot))
         self.call = self._intrinsic()
         if self.marker is not None and self.marker.exists():
             self.ensure()
@@ -910,38 +924,44 @@ class LazyKernel:
         return self.cfunc is not None
 
     def ensure(self):
-        """Compile or load the callback and register its symbol (once per process)."""
+        """Compile or load the callback and point the slot at it (once per process)."""
         if self.cfunc is not None:
             return
-        import llvmlite.binding as llb
         from numba import cfunc
 
         with kernel_opt(self.opt):
             cf = cfunc(self.sig, cache=self.cache)(self.pyfunc)
-        llb.add_symbol(self.symbol, cf.address)
         self.cfunc = cf
+        self.slot.value = cf.address
         if self.marker is not None:
             try:
                 self.marker.touch()
             except OSError:  # a read-only cache: every process compiles what it calls
                 pass
 
+    def _first_call(self, *args):
+        self.ensure()
+        self.cfunc.ctypes(*args)
+
     def _intrinsic(self):
         from llvmlite import ir
-        from numba.core import cgutils
         from numba.extending import intrinsic
 
-        kernel, sig = self, self.sig
+        kernel, sig, name = self, self.sig, f"{self.symbol}_ptr"
 
         def typer(typingctx, *args):
             if len(args) != len(sig.args):
                 return None
-            kernel.ensure()  # before any code that calls the symbol is generated
+            kernel.ensure()  # before any code that calls it is generated
 
             def codegen(context, builder, sg, vals):
                 fnty = ir.FunctionType(ir.VoidType(), [context.get_value_type(a) for a in sig.args])
-                fn = cgutils.get_or_insert_function(builder.module, fnty, kernel.symbol)
-                builder.call(fn, vals)
+                mod = builder.module
+                slot = mod.globals.get(name)
+                if slot is None:
+                    slot = ir.GlobalVariable(mod, fnty.as_pointer(), name=name)
+                    slot.linkage = "external"
+                builder.call(builder.load(slot), vals)
                 return context.get_dummy_value()
 
             return sig, codegen
