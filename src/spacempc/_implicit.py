@@ -1310,63 +1310,46 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     hz = [hh[w] for w in zs]
     fa = [[e.diff(aj) for aj in As] for e in fvec]
     Ha = [_add([lmd[k] * fa[k][j] for k in range(nx)]) for j in range(na)]
-    dM = {(i, j): jvp(M[i][j], dirW) for i in range(na) for j in range(i + 1)}
+    def directional(dW, dWA, dl):
+        """Pieces of the directional kernels along ``dW`` (``dWA``: with the accelerations'
+        ``da``; ``dl``: the costates' direction, or None for none): ``-dR`` at fixed ``a``,
+        ``d(Hh_a)`` at fixed ``nu``, and ``w -> d(Hh_w)``."""
+        dM = {(i, j): jvp(M[i][j], dW) for i in range(na) for j in range(i + 1)}
 
-    def dMel(i, j):
-        return dM[(i, j) if i >= j else (j, i)]
+        def dMel(i, j):
+            return dM[(i, j) if i >= j else (j, i)]
 
-    minus_dR = [jvp(r[i], dirW) - _add([dMel(i, j) * As[j] for j in range(na)]) for i in range(na)]
-    f_dir = [jvp(e, dirWA) for e in fvec]
-    Hha_dir = [_add([dls[k] * fa[k][j] + lmd[k] * jvp(fa[k][j], dirWA) for k in range(nx)])
-               - _add([nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
+        minus_dR = [jvp(r[i], dW) - _add([dMel(i, j) * As[j] for j in range(na)]) for i in range(na)]
+        Hha_dir = [_add([(dl[k] * fa[k][j] if dl is not None else zero) + lmd[k] * jvp(fa[k][j], dWA)
+                         for k in range(nx)])
+                   - _add([nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
 
-    def hh_dir(w):
-        terms = [jvp(gG.get(w, zero), dirW)]
-        for k in range(nx):
-            e = gf[k].get(w, zero)
-            if e != 0:
-                terms += [dls[k] * e, lmd[k] * jvp(e, dirWA)]
-        for i in range(na):
-            terms.append(-dns[i] * Rw(i, w))
-            acc = [-jvp(gr[i].get(w, zero), dirW)]
-            for j in range(na):
-                e = gMel(i, j, w)
+        def hh_dir(w):
+            terms = [jvp(gG.get(w, zero), dW)]
+            for k in range(nx):
+                e = gf[k].get(w, zero)
                 if e != 0:
-                    acc += [jvp(e, dirW) * As[j], e * das[j]]
-            terms.append(-nus[i] * _add(acc))
-        return _add(terms)
+                    terms += ([dl[k] * e] if dl is not None else []) + [lmd[k] * jvp(e, dWA)]
+            for i in range(na):
+                terms.append(-dns[i] * Rw(i, w))
+                acc = [-jvp(gr[i].get(w, zero), dW)]
+                for j in range(na):
+                    e = gMel(i, j, w)
+                    if e != 0:
+                        acc += [jvp(e, dW) * As[j], e * das[j]]
+                terms.append(-nus[i] * _add(acc))
+            return _add(terms)
 
+        return minus_dR, Hha_dir, hh_dir
+
+    minus_dR, Hha_dir, hh_dir = directional(dirW, dirWA, dls)
+    f_dir = [jvp(e, dirWA) for e in fvec]
     hx_dir = [hh_dir(w) for w in xs]
     hz_dir = [hh_dir(w) for w in zs]
     # the same along dz alone (dt = 0, dx = 0, dl = 0), H_z's part only: the Hessian H_zz of
     # the zero-horizon Newton initialisation, without compiling the full hxhu_dir
     dirZ = dict(zip(zs, dzs))
-    dirZA = dirZ | dict(zip(As, das))
-    dMz = {(i, j): jvp(M[i][j], dirZ) for i in range(na) for j in range(i + 1)}
-
-    def dMzel(i, j):
-        return dMz[(i, j) if i >= j else (j, i)]
-
-    minus_dRz = [jvp(r[i], dirZ) - _add([dMzel(i, j) * As[j] for j in range(na)]) for i in range(na)]
-    Hha_dirz = [_add([lmd[k] * jvp(fa[k][j], dirZA) for k in range(nx)])
-                - _add([nus[i] * dMzel(i, j) for i in range(na)]) for j in range(na)]
-
-    def hh_dirz(w):
-        terms = [jvp(gG.get(w, zero), dirZ)]
-        for k in range(nx):
-            e = gf[k].get(w, zero)
-            if e != 0:
-                terms.append(lmd[k] * jvp(e, dirZA))
-        for i in range(na):
-            terms.append(-dns[i] * Rw(i, w))
-            acc = [-jvp(gr[i].get(w, zero), dirZ)]
-            for j in range(na):
-                e = gMel(i, j, w)
-                if e != 0:
-                    acc += [jvp(e, dirZ) * As[j], e * das[j]]
-            terms.append(-nus[i] * _add(acc))
-        return _add(terms)
-
+    minus_dRz, Hha_dirz, hh_dirz = directional(dirZ, dirZ | dict(zip(As, das)), None)
     hz_dirz = [hh_dirz(w) for w in zs]
     phix = [trig.diff(phi, v) for v in xs]
     phixx = [[trig.diff(e, v) for v in xs] for e in phix]
