@@ -294,3 +294,50 @@ def test_lifted_parameter_work_reproduces_the_expressions():
             ref = float(sp.sympify(e).subs({sp.Symbol(f"p[{i}]"): env["p"][i] for i in range(4)} | {
                 sp.Symbol(f"x[{i}]"): env["x"][i] for i in range(3)}).evalf(30))
             assert eval(imp._pr(le), env) == pytest.approx(ref, rel=1e-12, abs=1e-12)
+
+
+def test_lazy_kernel_compiles_when_typed_or_first_called(tmp_path, monkeypatch):
+    """``_implicit.LazyKernel``: nothing compiles at construction; typing a caller compiles the
+    kernel and leaves a marker, after which a new instance (a later process) loads it at once;
+    a call through the pointer slot before any compile (a caller another process cached)
+    compiles it there, runs it and fills the slot."""
+    import ctypes
+    import importlib
+
+    from numba import types
+
+    (tmp_path / "lazyprobe.py").write_text(
+        "from spacempc import _implicit as imp\n"
+        "kern = imp.ir_kernel('lazy_probe', ('t', 'x', 'out'), 'out[0] = x[0] * x[1] + t\\nout[1] = math.sin(x[0])',"
+        " ('afn', 'arcp', 'contract', 'nsz'))\n\n\n"
+        "def probe_c(t, x, out):\n    kern(t, x, out)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "lazyprobe", raising=False)
+    mod = importlib.import_module("lazyprobe")
+    sig = types.void(types.float64, types.uint64, types.uint64)
+    x = np.array([0.3, 2.0])
+    want = [0.3 * 2.0 + 0.5, np.sin(0.3)]
+    sym = f"spacempc_test_lazy_probe_{os.getpid()}"
+
+    k1 = imp.LazyKernel(sym, mod.probe_c, sig, 3, tmp_path)
+    assert not k1.compiled and not k1.marker.exists()
+    call = k1.call
+
+    @njit
+    def caller(t, x, out):
+        call(t, imp.address(x), imp.address(out))
+
+    out = np.zeros(2)
+    caller(0.5, x, out)
+    assert k1.compiled and k1.marker.exists() and out.tolist() == pytest.approx(want, rel=1e-15)
+    k2 = imp.LazyKernel(sym, mod.probe_c, sig, 3, tmp_path)  # a later process: the marker is there
+    assert k2.compiled and k2.cfunc.cache_hits == 1
+    # no marker (a caller cached by another process): the first call through the slot compiles
+    k3 = imp.LazyKernel(sym + "_c", mod.probe_c, sig, 3, tmp_path, cache=False)
+    assert k3.marker is None and not k3.compiled
+    first = k3.slot.value
+    out = np.zeros(2)
+    ctypes.CFUNCTYPE(None, ctypes.c_double, ctypes.c_uint64, ctypes.c_uint64)(first)(
+        0.5, x.ctypes.data, out.ctypes.data)
+    assert k3.compiled and k3.slot.value == k3.cfunc.address != first
+    assert out.tolist() == pytest.approx(want, rel=1e-15)

@@ -872,6 +872,10 @@ class kernel_opt:
         return False
 
 
+#: Every :class:`LazyKernel` of this process (their pointer slots stay valid for good).
+_LAZY_KERNELS: list = []
+
+
 class LazyKernel:
     """A generated kernel's C callback, compiled (or loaded from numba's cache) when first needed,
     and the numba intrinsic ``call`` through which compiled code calls it.
@@ -914,6 +918,9 @@ class LazyKernel:
         self._on_demand = ctypes.CFUNCTYPE(None, *ctys)(self._first_call)
         self.slot = ctypes.c_void_p(ctypes.cast(self._on_demand, ctypes.c_void_p).value)
         llb.add_symbol(f"{symbol}_ptr", ctypes.addressof(self.slot))
+        # machine code linked against this slot may outlive the module (a re-imported package):
+        # the slot and its callback must never be freed
+        _LAZY_KERNELS.append(self)
         self.call = self._intrinsic()
         if self.marker is not None and self.marker.exists():
             self.ensure()
