@@ -850,8 +850,8 @@ class kernel_opt:
     """Context manager: numba's LLVM optimisation level (``numba.core.config.OPT``, read when
     numba builds its pass managers) while a kernel's C callback compiles.
 
-    The directional kernels (``f_dir``, ``hxhu_dir``: the exact variant, and the Hessians of
-    the initialisation) hold most of the generated code; at level 1 they compiled ~20 % faster
+    The directional kernels (``f_dir``, ``hxhu_dir``: the exact variant; ``hu_dirz``: the
+    Hessian of the initialisation) hold most of the generated code; at level 1 they compiled ~20 % faster
     (two-servicer system: all IR kernels 20.2 -> 16.4 s CPU) and ran 0-4 % slower than at 3
     (two-link servicer, interleaved A/B). ``f`` and ``hxhu`` (every update) keep level 3."""
 
