@@ -44,8 +44,9 @@ FASTMATH = {"contract", "arcp", "nsz", "afn"}
 #: into a C callback (``cfunc``) that the solver calls by symbol and never inlines, so the machine
 #: code a process just compiled is the one it caches, and a rerun computes the same bits
 #: (``tests/test_reproducible.py`` checks a multibody model cold and warm). ``reassoc`` lets LLVM
-#: regroup their long sums of products: ``f_keep`` + ``hxhu_kept`` of ``planar_cooperative`` ran
-#: ~5 % faster (``benchmarks/bench_planar.py``).
+#: regroup their long sums of products: ``f_keep`` + ``hxhu_kept`` ran ~2 % faster (0.98x on
+#: ``planar_cooperative``, 0.97-0.99x on the 2-link servicer; both flag sets compiled in one
+#: process, 30 interleaved rounds; docs/decisions.md).
 IR_FASTMATH = FASTMATH | {"reassoc"}
 
 __all__ = ["FASTMATH", "IR_FASTMATH", "KERNEL_DIGEST", "KERNEL_SOURCES", "cache_root", "kernel_cache_dir", "njit_cached"]
