@@ -341,3 +341,20 @@ def test_lazy_kernel_compiles_when_typed_or_first_called(tmp_path, monkeypatch):
         0.5, x.ctypes.data, out.ctypes.data)
     assert k3.compiled and k3.slot.value == k3.cfunc.address != first
     assert out.tolist() == pytest.approx(want, rel=1e-15)
+
+
+def test_lazy_kernel_that_cannot_compile_at_its_first_call_stops_the_process(tmp_path):
+    """Reached from compiled code, a kernel that fails to compile cannot raise into its caller
+    (which would go on with unwritten outputs): the process stops with one line naming it."""
+    code = (
+        "import ctypes\n"
+        "from numba import types\n"
+        "from spacempc import _implicit as imp\n"
+        "def bad(t):\n"
+        "    undefined_name(t)\n"
+        "k = imp.LazyKernel('spacempc_test_bad_kernel', bad, types.void(types.float64), 3, None, cache=False)\n"
+        "ctypes.CFUNCTYPE(None, ctypes.c_double)(k.slot.value)(1.0)\n"
+        "print('went on')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 70 and "went on" not in r.stdout
+    assert "spacempc: kernel spacempc_test_bad_kernel could not be compiled at its first call" in r.stderr

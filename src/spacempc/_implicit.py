@@ -898,7 +898,8 @@ class LazyKernel:
     Until then the slot holds a ctypes callback that compiles the kernel, fills the slot and runs
     it. It is reached only by a caller loaded from numba's cache that another process wrote after
     this one imported the module (parallel campaign workers on an empty cache): such code calls
-    the kernel without having been typed here.
+    the kernel without having been typed here. Nothing can be raised through that caller, so if
+    the compile fails there the process stops with one line naming the kernel (exit status 70).
 
     So a run compiles only the kernels its variant calls: single shooting with finite
     differences never compiles ``hxhu_dir`` (most of a multibody model's generated code)."""
@@ -947,8 +948,20 @@ class LazyKernel:
                 pass
 
     def _first_call(self, *args):
-        self.ensure()
-        self.cfunc.ctypes(*args)
+        # called from compiled code, through ctypes: an exception here cannot reach the caller,
+        # which would go on with outputs never written; stop the process with the reason instead
+        try:
+            self.ensure()
+            self.cfunc.ctypes(*args)
+        except BaseException as e:  # noqa: BLE001 - nothing can be raised through the caller
+            import os
+            import sys
+
+            sys.stderr.write(f"spacempc: kernel {self.symbol} could not be compiled at its first call "
+                             f"({type(e).__name__}: {e}); stopping, since the solver that called it "
+                             f"would continue with undefined results\n")
+            sys.stderr.flush()
+            os._exit(70)
 
     def _intrinsic(self):
         from llvmlite import ir
