@@ -11,7 +11,7 @@ Fast-math without ``reassoc``, ``nnan`` and ``ninf``:
   swing-up) from the same run in any later process. Without it a run is bit-identical whether
   its kernels were just compiled or loaded from the cache (``tests/test_reproducible.py``).
 * The implicit models' LLVM IR kernels do use ``reassoc`` (:data:`IR_FASTMATH`): each is compiled
-  on its own into a C callback that the solver calls by symbol, never inlined into a caller, so
+  on its own into a C callback that the solver calls through a pointer, never inlined into a caller, so
   there is no second compile that could regroup its sums differently. The same test checks a
   multibody model's cold and warm runs bit for bit.
 * ``nnan`` and ``ninf`` are left out so that the NaN and infinity checks (solver failure
@@ -41,7 +41,7 @@ FASTMATH = {"contract", "arcp", "nsz", "afn"}
 
 #: Flags of the implicit models' LLVM IR kernels (:func:`spacempc._implicit.ir_kernel`):
 #: :data:`FASTMATH` and ``reassoc``. These kernels are compiled standalone, each from its own IR
-#: into a C callback (``cfunc``) that the solver calls by symbol and never inlines, so the machine
+#: into a C callback (``cfunc``) that the solver calls through a pointer and never inlines, so the machine
 #: code a process just compiled is the one it caches, and a rerun computes the same bits
 #: (``tests/test_reproducible.py`` checks a multibody model cold and warm). ``reassoc`` lets LLVM
 #: regroup their long sums of products: ``f_keep`` + ``hxhu_kept`` ran ~2 % faster (0.98x on
