@@ -355,12 +355,15 @@ _NOT_COMPARED = ("update_time", "wall", "_s_per_", "elapsed", "final_residual")
 #: well the continuation follows, not where the plant went (on planar_cooperative the peak is
 #: 141.3 with RK4 and 139.5 with MuJoCo, 1.2 %; the perturbed RK4 run happened to give 141.1).
 _DIAGNOSTIC = ("max_residual", "median_residual")
-#: The body's speed and turn rate at the last sample, against the task's at-rest limits: a single
-#: draw of a value that the last pulses move. Where both plants leave the body below a tenth of
-#: the limit they agree that it is at rest (on planar_cooperative the last-sample rate is
-#: 0.0006 deg/s with RK4 and 0.0026 deg/s with MuJoCo, after one pulse more: the limit is
-#: 0.1 deg/s); otherwise compared like every metric.
-_AT_REST = {"final_rate_deg_s": "rest_rate_deg_per_s", "final_speed_mps": "rest_speed_m_per_s"}
+#: The body's speed, turn rate, position and attitude errors at the last sample, against the
+#: task's at-rest limits and target tolerances: a single draw of a value that the last pulses
+#: move. Where both plants leave the body below a tenth of the limit they agree that it is at
+#: rest and on target (on planar_cooperative the last-sample rate is 0.0006 deg/s with RK4 and
+#: 0.0026 deg/s with MuJoCo, after one pulse more: the limit is 0.1 deg/s; on planar_direct the
+#: final attitude error is 0.0034 deg with RK4, 0.0114 deg with MuJoCo and 0.0064 / 0.0026 deg
+#: with x0 moved by 1e-6 m: the tolerance is 1 deg); otherwise compared like every metric.
+_AT_REST = {"final_rate_deg_s": "rest_rate_deg_per_s", "final_speed_mps": "rest_speed_m_per_s",
+            "final_error_m": "tolerance_m", "final_attitude_error_deg": "tolerance_deg"}
 
 
 def _available(names):
