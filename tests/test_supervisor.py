@@ -378,3 +378,39 @@ def test_cgmres_takes_the_fast_path_and_a_nan_state_is_a_measurement_failure():
     np.testing.assert_array_equal(sup.controller.U, U)  # the solution was not touched
     sup.update(0.02, b.x0)
     assert sup.stats.status == "ok"
+
+
+class CostateFake(Fake):
+    """A predictive controller that reports neither max |U| nor max |lambda| in its stats (as
+    the IPOPT baseline): the supervisor asks it for its predicted costates at (t, x)."""
+
+    def __init__(self, lmd):
+        super().__init__([])
+        self.lmd = lmd
+        self.asked = []
+
+    def residual(self, t, x):
+        return 0.0
+
+    def predicted_states(self, t, x):
+        return np.zeros((3, 2))
+
+    def predicted_costates(self, t, x):
+        self.asked.append((t, np.array(x)))
+        return self.lmd
+
+
+def test_costates_of_a_controller_without_their_maximum_are_checked_at_the_measurement():
+    """The costate check of a controller without ``costate_max`` (IPOPT) asks for the costates
+    at the update's own (t, x); it used to raise NameError inside the check, so every IPOPT
+    update under the supervisor was marked failed."""
+    ok = CostateFake(np.ones((3, 2)))
+    sup = Supervisor(ok, policy="off")
+    x = np.array([0.5, -0.25])
+    u = sup.update(0.03, x)
+    assert sup.stats.status == "ok" and sup.stats.reason == "" and u.tolist() == [1.0, -1.0]
+    assert ok.asked and ok.asked[-1][0] == 0.03 and ok.asked[-1][1].tolist() == x.tolist()
+    bad = CostateFake(np.full((3, 2), 1e12))
+    sup = Supervisor(bad, policy="off", reinit=False)
+    sup.update(0.03, x)
+    assert sup.stats.status == "failed" and "costates exploded" in sup.stats.reason

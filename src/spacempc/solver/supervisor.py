@@ -293,7 +293,7 @@ class Supervisor:
                     return u
                 u, reason = None, f"update raised {type(e).__name__}: {e}"
             else:
-                u, reason = self._check(u, ctrl.stats, True)
+                u, reason = self._check(t, x, u, ctrl.stats, True)
             u = self._settle(t, x, u, reason)
         elif not (math.isfinite(t) and _within(x, math.inf)):
             u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
@@ -343,11 +343,13 @@ class Supervisor:
         except Exception as e:  # any controller: a raising update is a failed update
             return None, f"update raised {type(e).__name__}: {e}"
         inner = getattr(ctrl, "stats", None)
-        return self._check(u, inner, type(inner) is UpdateStats)
+        return self._check(t, x, u, inner, type(inner) is UpdateStats)
 
-    def _check(self, u: np.ndarray, inner, plain: bool):
-        """The health checks of one inner update's ``u`` and ``stats`` (``plain``: a
-        :class:`UpdateStats`, read as plain attributes); (u, "") if healthy, else (None, reason)."""
+    def _check(self, t: float, x: np.ndarray, u: np.ndarray, inner, plain: bool):
+        """The health checks of one inner update at ``(t, x)``: its ``u`` and ``stats``
+        (``plain``: a :class:`UpdateStats`, read as plain attributes), and the predicted
+        costates of a controller that does not report their maximum itself; (u, "") if
+        healthy, else (None, reason)."""
         st = self.stats
         ctrl = self.controller
         if plain:
