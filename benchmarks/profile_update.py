@@ -8,10 +8,11 @@ reach a realistic state; then the pieces of its compiled update are timed in com
   ``step_multiple``) on copies of the same state, the copying subtracted;
 * ``F``: one single-shooting evaluation of the optimality function (forward and backward sweep);
 * ``arnoldi x kmax``: ``gmres_start`` and ``kmax`` Arnoldi steps with Givens rotations on vectors
-  of the variant's Krylov size (``N * nuc`` single shooting, ``N * nu`` multiple shooting);
-* multiple shooting only: ``base_values`` (``f``, ``H_x``, ``H_z`` and the residuals at the base
-  point), ``condensation`` (per stage ``H_zz``, ``inv(H_ww)`` and the preconditioner), one
-  condensed ``sweep`` (``kmax + 2`` of them per update) and the preconditioned ``krylov`` solve.
+  of ``N * nuc`` entries (the Krylov size of every variant);
+* multiple shooting only: ``residuals`` (``f``, ``H_x``, ``H_z`` and the state and costate
+  residuals at the unknowns, once per update) and one evaluation of ``G`` (``fd``: ``kmax + 3``
+  per update) or one sensitivity sweep with the residual terms (``exact``: 2 per update, beside
+  ``kmax`` sweeps of single shooting).
 
 The machine's timing is noisy and, on a shared VM, bimodal from one process to the next: run it
 two or three times and compare processes, not single numbers. Not a timed test: it measures.
@@ -50,6 +51,12 @@ def _build(name, variant, N, warm=300):
     return ctrl, x, warm * ctrl.dt
 
 
+@njit
+def _no_step(t, x, U, dU, p, S, X, L, mode):
+    """Stands in for ``step_multiple`` in the timing loop of a single-shooting variant."""
+    return 0
+
+
 def _median_us(fn, reps, *args):
     fn(1, *args)
     out = []
@@ -72,10 +79,10 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
     mode = ctrl._mode if multiple else 0
     kind = 2 if multiple else (0 if variant.endswith("fd") else 1)
     nuc, nu, nx, kmax = ctrl.nuc, ctrl.nu, ctrl.nx, ctrl.kmax
-    step_fd, step_se, step_m, scratch = core.step_fd, core.step_single_exact, core.step_multiple, core.scratch
+    step_fd, step_se, scratch = core.step_fd, core.step_single_exact, core.scratch
+    step_m = sys.modules[pkg + ".multiple"].step_multiple if multiple else _no_step
     hl, hr = core.horizon_length, core.horizon_rate
-    carve, base_values, condensation = lin.carve, lin.base_values, lin.condensation
-    csweep, kcond, F, fprob = core.condensed_sweep, core.krylov_condensed, sh.F, sys.modules[pkg + ".problem"].f
+    carve, F, fprob = lin.carve, sh.F, sys.modules[pkg + ".problem"].f
     gstart, arnoldi = gmres_start, arnoldi_givens
 
     @njit
@@ -102,7 +109,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
         for _ in range(n):
             F(U0, x, t, T, p, X, LMD, K, xs[2], vecs[0])
 
-    nk = N * (nu if multiple else nuc)
+    nk = N * nuc
 
     @njit
     def run_arnoldi(n, U0, S):
@@ -124,6 +131,9 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
     out["F"] = _median_us(run_F, reps, t, x, U0, S, p)
     out[f"arnoldi x {kmax}"] = _median_us(run_arnoldi, reps, U0, S)
     if multiple:
+        msh = sys.modules[pkg + ".multiple"]
+        residuals, G, lsweep = msh.residuals, msh.G, lin.sweep
+
         @njit
         def run_piece(n, what, t, x, U0, dU0, X0, L0, S, p, mode):
             Nn = U0.shape[0] // nuc
@@ -132,34 +142,21 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
             ws, _ = carve(W, Nn)
             T, Tdot = hl(t, cfg[0], cfg[1]), hr(t, cfg[0], cfg[1])
             X, L, U = X0.copy(), L0.copy(), U0.copy()
-            base_values(t, T, U, X, L, p, ws, True)
-            condensation(t, T, U, X, L, p, ws, mode, h)
-            dx0, zero = xs[0], xs[1]
+            FI, HXI, RU, RX, RL, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
+            residuals(t, T, U, X, L, p, K, FI, HXI, RU, RX, RL, PX)
+            dx0 = xs[0]
             fprob(t, x, U[0:nuc], p, dx0)
-            zero[:] = 0.0
-            m = Nn * nu
-            du, r, w = vecs[3][:m], vecs[1][:m], vecs[4][:m]
-            for i in range(Nn):
-                for k in range(nu):
-                    du[i * nu + k] = dU0[i * nuc + k]
-            csweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, L, p, ws, mode, h, D, r)
-            r0, du0 = -r, du.copy()
+            w = vecs[4]
             for _ in range(n):
                 if what == 0:
-                    base_values(t, T, U, X, L, p, ws, True)
-                elif what == 1:
-                    condensation(t, T, U, X, L, p, ws, mode, h)
-                elif what == 2:
-                    csweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, L, p, ws, mode, h, D, w)
+                    residuals(t, T, U, X, L, p, K, FI, HXI, RU, RX, RL, PX)
+                elif mode == 1:
+                    G(U, x, t, T, p, RX, RL, 1.0 - h * zeta, Xs, Ls, K, xs[2], w)
                 else:
-                    r[:] = r0
-                    du[:] = du0
-                    if what == 3:
-                        kcond(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, L, p, mode, h, D, cfg[5])
+                    lsweep(dU0, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, L, p, ws, D[0], D[1], w)
 
-        for i, key in enumerate(["base_values", "condensation", "sweep", "krylov"]):
-            out[key] = _median_us(run_piece, reps, i, t, x, U0, dU0, X0, L0, S, p, mode)
-        out["krylov"] -= _median_us(run_piece, reps, 4, t, x, U0, dU0, X0, L0, S, p, mode)
+        out["residuals"] = _median_us(run_piece, reps, 0, t, x, U0, dU0, X0, L0, S, p, mode)
+        out["G" if mode == 1 else "sweep"] = _median_us(run_piece, reps, 1, t, x, U0, dU0, X0, L0, S, p, mode)
     return out
 
 

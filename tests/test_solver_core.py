@@ -1,6 +1,6 @@
 """The solver core's fast paths against its general ones: borrowed stage views, the lean
-single-shooting exact sweep, the lean condensed sweep of multiple shooting (``HW_STAGE_ONLY``),
-and the flat scratch buffer of a controller."""
+exact sweep without residual terms, multiple shooting's differenced G against its sensitivity
+sweep, and the flat scratch buffer of a controller."""
 
 import numpy as np
 import pytest
@@ -55,31 +55,6 @@ def test_borrowed_plane_reads_and_writes_its_slab():
     assert C[1, 1, 2] == -5.0 and C[0, 1, 2] == 6.0
 
 
-def test_absmax_and_fd_step_match_the_plain_maximum():
-    """The sweeps' step scale (max |entry| over the direction's parts, NaN ignored) equals the
-    plain maximum for odd and even lengths, and fd_step scales only directions below 1."""
-    lin = smp.CGMRES(rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings(N=8)).problem.core("linear")
-    absmax, fd_step = lin.absmax, lin.fd_step
-
-    @njit
-    def scan(a, n, m):
-        return absmax(a, n, m)
-
-    rng = np.random.default_rng(3)
-    for n in (1, 2, 5, 8):
-        a = rng.normal(size=n) * 10.0 ** rng.integers(-9, 3, size=n)
-        assert scan(a, n, 0.0) == np.max(np.abs(a))
-        assert scan(a, n, 1e6) == 1e6
-        b = a.copy()
-        b[n // 2] = np.nan
-        rest = np.delete(np.abs(a), n // 2)
-        assert scan(b, n, 0.0) == (np.max(rest) if rest.size else 0.0)
-    small, zero = np.array([1e-3, -4e-3]), np.zeros(2)
-    assert fd_step(1e-8, small, zero, zero, zero, 1e-4) == 1e-8 / 4e-3
-    assert fd_step(1e-8, np.array([2.0, 0.0]), zero, zero, zero, 0.0) == 1e-8
-    assert fd_step(1e-8, zero, zero, zero, zero, 0.0) == 1e-8
-
-
 def test_borrowed_views_reject_other_arrays():
     views = _views()
     seg = views.seg
@@ -92,19 +67,6 @@ def test_borrowed_views_reject_other_arrays():
         bad(np.arange(4))  # int64
     with pytest.raises(TypingError, match="seg: expected a C-contiguous float64 array of 1 dimension"):
         bad(np.arange(8.0)[::2])  # strided
-
-
-def test_hw_stage_only_flag():
-    """Input boxes only: H_w depends on the stage and p; a state inequality makes it depend on x."""
-    assert "HW_STAGE_ONLY = True" in codegen._derive(rigid_body()).source
-    ocp = smp.OCP("ineq_state")
-    x1, x2 = ocp.states("x1 x2")
-    (u,) = ocp.inputs("u")
-    ocp.dynamics = [x2, u]
-    ocp.stage_cost = x1**2 + x2**2 + u**2
-    ocp.bound_input(u, -1.0, 1.0)
-    ocp.inequality(x2 <= 2.0)
-    assert "HW_STAGE_ONLY = False" in codegen._derive(ocp).source
 
 
 def _base_point(shooting, derivatives):
@@ -131,39 +93,43 @@ def test_lean_single_exact_sweep_equals_the_general_sweep():
     ws, _ = lin.carve(c._W, N)
     X, LMD = c._X, c._LMD
     sh.F_store(c.U, x, t, T, c.p, X, LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
-    lin.base_values(t, T, c.U, X, LMD, c.p, ws, False)
     dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
     for s, cu in ((1.0, 1.0), (0.0, 0.0)):
         ref, out = np.zeros(n), np.zeros(n)
-        lin.sweep(dz, dx0, s, Tdot, T, cu, 0.0, 0.8, t, c.U, X, LMD, c.p, ws, 0, False, 1e-6, c._D[0], c._D[1], ref)
+        lin.sweep(dz, dx0, s, Tdot, T, cu, 0.0, 0.8, t, c.U, X, LMD, c.p, ws, c._D[0], c._D[1], ref)
         D_ref = c._D.copy()
         lin.sweep_single_exact(dz, dx0, s, Tdot, T, cu, 0.8, t, c.U, X, LMD, c.p, ws, c._D[0], c._D[1], out)
         np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
         np.testing.assert_allclose(c._D, D_ref, rtol=1e-13, atol=1e-13 * np.abs(D_ref).max())
 
 
-@pytest.mark.parametrize("derivatives", ["exact", "fd"])
-def test_lean_condensed_sweep_equals_the_general_one(derivatives):
-    """The w rows from H_zz (HW_STAGE_ONLY) against the general sweep's kernel evaluation per
-    stage, at an inconsistent point (nonzero state and costate residuals)."""
-    c, x, t, T, Tdot, lin, rng = _base_point("multiple", derivatives)
-    mode = 0 if derivatives == "exact" else 1
-    h = 1e-7
-    N, nk = c.N, c.N * c.nu
+def test_differenced_G_of_multiple_shooting_equals_its_sensitivity_sweep():
+    """At an inconsistent point (nonzero state and costate residuals), the forward difference of
+    multiple shooting's G along (dz, dx0, dt = 1), with G keeping (1 - h zeta) times the
+    residuals, is the exact sweep with the residual terms: the H_z rows (plus zeta RU) and the
+    state and costate rates, to O(h). The fd and exact variants solve the same system."""
+    c, x, t, T, Tdot, lin, rng = _base_point("multiple", "exact")
+    msh = c.problem.core("multiple")
+    N, n, zeta = c.N, c.U.size, 0.8
     ws, _ = lin.carve(c._W, N)
-    lin.base_values(t, T, c.U, c.X, c.LMD, c.p, ws, True)
-    lin.condensation(t, T, c.U, c.X, c.LMD, c.p, ws, mode, h)
-    dz, dx0 = rng.normal(size=nk), rng.normal(size=c.nx)
-    tol = 1e-12 if mode == 0 else 1e-5
-    for s, cu, cs in ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0)):
-        ref, out = np.zeros(nk), np.zeros(nk)
-        lin.sweep(dz, dx0, s, Tdot, T, cu, cs, 0.8, t, c.U, c.X, c.LMD, c.p, ws, mode, True, h, c._D[0], c._D[1], ref)
-        D_ref, Z_ref = c._D.copy(), ws[8].copy()
-        lin.sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, 0.8, t, c.U, c.X, c.LMD, c.p, ws, h, c._D[0], c._D[1], out,
-                            mode == 0)
-        np.testing.assert_allclose(out, ref, rtol=tol, atol=tol * np.abs(ref).max())
-        np.testing.assert_allclose(c._D, D_ref, rtol=tol, atol=tol * np.abs(D_ref).max())
-        np.testing.assert_allclose(ws[8], Z_ref, rtol=tol, atol=tol * np.abs(Z_ref).max())
+    FI, HXI, RU, RX, RL, PX = ws[:6]
+    c.X[0] = x
+    msh.residuals(t, T, c.U, c.X, c.LMD, c.p, c._K, FI, HXI, RU, RX, RL, PX)
+    assert np.abs(RX).max() > 1e-2 and np.abs(RL).max() > 1e-2
+    dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
+    exact = np.zeros(n)
+    lin.sweep(dz, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, c.U, c.X, c.LMD, c.p, ws, c._D[0], c._D[1], exact)
+    D = c._D.copy()
+    RU0 = RU.reshape(n).copy()
+    for h in (1e-5, 1e-6):
+        Xs, Ls, out = np.zeros_like(c.X), np.zeros_like(c.LMD), np.zeros(n)
+        T1 = c._core.horizon_length(t + h, c.horizon.T_f, c.horizon.alpha)
+        msh.G(c.U + h * dz, x + h * dx0, t + h, T1, c.p, RX, RL, 1.0 - h * zeta, Xs, Ls, c._K, np.zeros(c.nx), out)
+        fd = (out - RU0) / h + zeta * RU0
+        tol = 50 * h
+        np.testing.assert_allclose(fd, exact, rtol=tol, atol=tol * np.abs(exact).max())
+        np.testing.assert_allclose((Xs - c.X) / h, D[0], rtol=tol, atol=tol * np.abs(D[0]).max())
+        np.testing.assert_allclose((Ls - c.LMD) / h, D[1], rtol=tol, atol=tol * np.abs(D[1]).max())
 
 
 def _carved_sums(core):
@@ -188,11 +154,11 @@ def test_scratch_buffer_layout_and_rebinding():
     assert c._K.shape == (10, 0)  # explicit dynamics: no stage cache
     for a in (c.U, c.dU, c.X, c.LMD, c.p):
         assert not np.shares_memory(a, c._S)
-    assert c._V.shape == (5, 10 * c.nu) and c._D.shape == (2, 11, c.nx)
+    assert c._V.shape == (5, 10 * c.nuc) and c._D.shape == (2, 11, c.nx)
     cfg = c._cfg.copy()
     c.set_grid(N=16, kmax=6)
     np.testing.assert_array_equal(c._cfg, cfg)
-    assert c._V.shape == (7, 16 * c.nu) and c._W.size == c._linear.workspace_size(16)
+    assert c._V.shape == (7, 16 * c.nuc) and c._W.size == c._linear.workspace_size(16)
     # the compiled carving reads the same layout: fill every view with its index, read back
     for k, a in enumerate((c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W, c._K)):
         a[...] = k + 1.0

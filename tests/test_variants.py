@@ -42,20 +42,16 @@ def test_exact_sweep_equals_central_differences_of_F(builder, x):
     Tdot = core.horizon_rate(t, T_f, alpha)
     sh.F(c.U, x, t, T, c.p, c._X, c._LMD, c._K, np.zeros(ocp.nx), np.zeros(n))
     ws, _ = lin.carve(c._W, N)
-    lin.base_values(t, T, c.U, c._X, c._LMD, c.p, ws, False)
+    sh.F_store(c.U, x, t, T, c.p, c._X, c._LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
     out = np.zeros(n)
-    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, 0, False, 1e-6, c._D[0], c._D[1], out)
+    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, c._D[0], c._D[1], out)
     np.testing.assert_allclose(out, fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
-    # the finite-difference mode of the same sweep agrees to FD accuracy
-    out_fd = np.zeros(n)
-    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, 1, False, 1e-7, c._D[0], c._D[1], out_fd)
-    np.testing.assert_allclose(out_fd, out, rtol=1e-3, atol=1e-4 * np.abs(out).max())
 
 
 @pytest.mark.parametrize("derivatives", ["fd", "exact"])
 def test_multiple_shooting_step_equals_single_shooting_at_a_consistent_point(derivatives):
     """With consistent states/costates and a full Krylov space, one multiple-shooting update
-    (condensed) gives the same rate dU as single shooting."""
+    (states and costates condensed) gives the same rate dU as single shooting."""
     ocp = rigid_body()
     x = np.array([2.0, 0.3])
     res = {}

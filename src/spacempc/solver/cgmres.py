@@ -92,6 +92,7 @@ class CGMRES(NMPCController):
         super().__init__(problem, horizon, settings, params)
         settings = self.settings
         self._linear = self.problem.core("linear")
+        self._msh = self.problem.core("multiple") if settings.shooting == "multiple" else None
         self._multiple = settings.shooting == "multiple"
         self._mode = 0 if settings.derivatives == "exact" else 1
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
@@ -105,7 +106,7 @@ class CGMRES(NMPCController):
 
     def _allocate(self, N: int, kmax: int, U: np.ndarray | None = None, dU: np.ndarray | None = None):
         n = N * self.nuc
-        nk = N * self.nu if self._multiple else n  # GMRES dimension
+        nk = n  # GMRES dimension: every stage row (u, v, mu), single and multiple shooting
         self._N, self._kmax = N, kmax
         self.U = np.zeros(n) if U is None else U
         self.dU = np.zeros(n) if dU is None else dU
@@ -251,7 +252,7 @@ class CGMRES(NMPCController):
     def _step(self, t, x, U, dU, X, LMD):
         """One compiled update of ``U``, ``dU`` (and ``X``, ``LMD`` in multiple shooting)."""
         if self._multiple:
-            return self._core.step_multiple(t, x, U, dU, self.p, self._S, X, LMD, self._mode)
+            return self._msh.step_multiple(t, x, U, dU, self.p, self._S, X, LMD, self._mode)
         if self._variant == "fd":
             return self._core.step_fd(t, x, U, dU, self.p, self._S)
         return self._core.step_single_exact(t, x, U, dU, self.p, self._S)

@@ -15,7 +15,7 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
-from .linear import HW_STAGE_ONLY, apply_pinv, base_values, carve, condensation, sweep, sweep_condensed, sweep_single_exact
+from .linear import carve, sweep_single_exact
 from .problem import NU, NUC, NV, NX, f, hvv
 from .shooting import NK, F, F_store
 from .views import cube, mat, row, seg
@@ -249,17 +249,6 @@ def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
     return norm(vecs[0])
 
 
-@njit(cache=True, fastmath=FASTMATH, inline="always")
-def condensed_sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, h, D, out):
-    """One condensed sweep (multiple shooting): the lean :func:`linear.sweep_condensed` where
-    ``H_w`` depends on the stage only (``HW_STAGE_ONLY``, a compile-time constant), else the
-    general :func:`linear.sweep`."""
-    if HW_STAGE_ONLY:
-        sweep_condensed(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, h, D[0], D[1], out, mode == 0)
-    else:
-        sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, p, ws, mode, True, h, D[0], D[1], out)
-
-
 @njit(cache=True, fastmath=FASTMATH)
 def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, tol):
     """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
@@ -277,35 +266,6 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U
         if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
             break
     gmres_combine(V, Hm, small[2], m, small[3], du)
-    return m
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def krylov_condensed(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, h, D, tol):
-    """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the condensed
-    sweep without forcing (multiple shooting, inputs ``u`` only), right-preconditioned by the
-    stages' condensed Hessians: ``A P^-1 y = r``, ``delta = P^-1 y``. Returns the Krylov vectors
-    used."""
-    nk = r.shape[0]
-    kmax = V.shape[0] - 1
-    pv = vecs[0][:nk]
-    w = vecs[4][:nk]
-    beta = gmres_start(r, V, small[2])
-    if beta == 0.0:
-        return 0
-    m = 0
-    for k in range(kmax):
-        apply_pinv(ws, V[k], pv)
-        condensed_sweep(pv, zero, 0.0, Tdot, T, 0.0, 0.0, zeta, t, U, X, LMD, p, ws, mode, h, D, w)
-        m = k + 1
-        if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
-            break
-    for i in range(nk):
-        w[i] = 0.0
-    gmres_combine(V, Hm, small[2], m, small[3], w)
-    apply_pinv(ws, w, pv)
-    for i in range(nk):
-        du[i] += pv[i]
     return m
 
 
@@ -328,10 +288,8 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     RU = ws[2].reshape(n)
     T = horizon_length(t, cfg[0], cfg[1])
     Tdot = horizon_rate(t, cfg[0], cfg[1])
-    # X, LMD follow from U: the residuals RX = RL of multiple shooting stay zero (never written)
+    # X, LMD follow from U: no state or costate residuals
     F_store(U, x, t, T, p, X, LMD, K, ws[0], ws[1], RU)
-    for j in range(NX):
-        ws[9][j] = LMD[N, j]  # phi_x at the end of the prediction
     lmax = max_abs(LMD)
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     dx0, zero = xs[0], xs[1]
@@ -350,64 +308,6 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
         res2 += RU[i] * RU[i]
         dU[i] = du[i]
         U[i] += dt * du[i]
-    return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode):
-    """Multiple shooting: advance ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt``.
-
-    The states and costates are unknowns with their own residuals; they, the dummy inputs and
-    the multipliers are condensed out stage by stage (:func:`linear.condensation`), so GMRES
-    runs over the inputs ``u`` only, right-preconditioned by the stages' condensed Hessians.
-    ``mode`` 0: exact directional derivatives, 1: finite differences.
-
-    Returns ``(sqrt(||H_z||^2 + ||state residual||^2 + ||costate residual||^2), Krylov vectors
-    used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t, fraction of stages at a maximum in a
-    dummy)``; a non-finite ``x`` returns NaNs with ``-1`` iterations and leaves the unknowns
-    untouched.
-    """
-    if not all_finite(x):
-        return math.nan, -1, math.nan, math.nan, math.nan, math.nan
-    h, zeta, dt = cfg[2], cfg[3], cfg[4]
-    N = U.shape[0] // NUC
-    nk = N * NU
-    ws, _ = carve(W, N)
-    RU, RX, RL, dZ = ws[2], ws[3], ws[4], ws[8]
-    T = horizon_length(t, cfg[0], cfg[1])
-    Tdot = horizon_rate(t, cfg[0], cfg[1])
-    for j in range(NX):
-        X[0, j] = x[j]
-    base_values(t, T, U, X, LMD, p, ws, True)
-    lmax = max_abs(LMD)
-    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
-    condensation(t, T, U, X, LMD, p, ws, mode, h)
-    dx0, zero = xs[0], xs[1]
-    f(t, x, U[0:NUC], p, dx0)
-    for j in range(NX):
-        zero[j] = 0.0
-    du, r, w = vecs[3][:nk], vecs[1][:nk], vecs[4][:nk]
-    for i in range(N):
-        for k in range(NU):
-            du[i * NU + k] = dU[i * NUC + k]
-    condensed_sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, h, D, r)
-    for i in range(nk):
-        r[i] = -r[i]
-    m = krylov_condensed(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, mode, h, D, cfg[5])
-    # the rates of every unknown (w, X, LMD) along the solved input rate
-    condensed_sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, mode, h, D, w)
-    res2 = 0.0
-    for i in range(N):
-        for k in range(NUC):
-            res2 += RU[i, k] * RU[i, k]
-            dU[i * NUC + k] = dZ[i, k]
-            U[i * NUC + k] += dt * dZ[i, k]
-        for j in range(NX):
-            res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
-    for i in range(N + 1):
-        for j in range(NX):
-            X[i, j] += dt * D[0, i, j]
-            LMD[i, j] += dt * D[1, i, j]
     return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
 
 
@@ -431,11 +331,3 @@ def step_single_exact(t, x, U, dU, p, S):
     """:func:`update_single_exact` with its scratch carved from ``S`` (:func:`scratch`)."""
     cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
     return update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K)
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def step_multiple(t, x, U, dU, p, S, X, LMD, mode):
-    """:func:`update_multiple` with its scratch carved from ``S`` (:func:`scratch`); ``X``,
-    ``LMD`` are the controller's state and costate unknowns."""
-    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update_multiple(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, mode)
