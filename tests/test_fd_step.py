@@ -1,7 +1,8 @@
 """Every solver variant runs both paper scenarios clean for every forward-difference step h
 from 1e-9 to 1e-4 (issue 8). Multiple shooting with finite differences used to diverge at
-h <= 2e-8: its unscaled steps along the tiny preconditioned directions moved the base point by
-less than its rounding unit (see ``solver/core/linear.py:fd_step``)."""
+h <= 2e-8: its unscaled per-stage steps along tiny preconditioned directions moved the base point
+by less than its rounding unit. It now differences one function along GMRES's unit directions,
+as single shooting does (``solver/core/multiple.py``)."""
 
 import itertools
 
@@ -28,8 +29,8 @@ def _assert_clean(m, label):
 
 @pytest.mark.parametrize("shooting,derivatives", VARIANTS)
 def test_direct_scenario_clean_for_every_fd_step(shooting, derivatives):
-    """The first 5 s of the direct scenario hold the bound activation where multiple/fd used to
-    break down (0.84 s at h = 1e-8)."""
+    """The first 5 s of the direct scenario hold the bound activation where the earlier
+    multiple/fd broke down (0.84 s at h = 1e-8)."""
     for h in STEPS:
         _assert_clean(_run("direct", shooting, derivatives, h, duration_s=5.0), f"{shooting}/{derivatives} h={h:g}")
 

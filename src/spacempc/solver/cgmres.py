@@ -59,12 +59,13 @@ class CGMRES(NMPCController):
       derivatives (forward/backward sensitivity sweeps through generated directional-derivative
       kernels), independent of ``h``.
     * ``multiple``/``fd`` and ``multiple``/``exact`` -- multiple shooting (Shimizu, Ohtsuka &
-      Diehl 2009): states and costates are unknowns with their own residuals, driven to zero by
-      the same continuation; they, the dummy inputs and the multipliers are condensed out
-      stage by stage so GMRES runs over the inputs ``u`` only (``N * nu`` unknowns). In ``fd``
-      the per-stage directional derivatives and the dummy/multiplier blocks are forward
-      differences of the first-order kernels; in ``exact`` they are the generated directional
-      derivatives and ``H_zz``. GMRES is right-preconditioned by each stage's condensed Hessian.
+      Diehl 2009), in the form of Ohtsuka's and autogenu's code: states and costates are
+      unknowns with their own residuals, driven to zero by the same continuation, and are
+      condensed out by recursions that keep a decaying share of those residuals, so GMRES runs
+      over every stage row as in single shooting. In ``fd`` each product is a forward
+      difference of the resulting function ``G`` (one forward and one backward pass, like
+      ``F``); in ``exact`` the sensitivity sweeps carry the residual terms
+      (:mod:`spacempc.solver.core.multiple`).
 
     ``update(t, x)`` computes ``U'`` at ``(t, x)`` and advances the solution to
     ``U(t + dt) = U(t) + dt U'``. It returns the input to hold over ``[t, t + dt)``, chosen by

@@ -7,5 +7,7 @@ can cache the machine code on disk. Layered like the method:
 
 * :mod:`shooting` -- the optimality function ``F(U, x, t)`` (forward/backward sweeps);
 * :mod:`gmres` -- matrix-free GMRES(kmax) with Givens rotations on the continuation operator;
-* :mod:`cgmres` -- one continuation update ``U(t) -> U(t + dt)``.
+* :mod:`linear` -- the exact sensitivity sweeps;
+* :mod:`cgmres` -- one continuation update ``U(t) -> U(t + dt)`` (single shooting);
+* :mod:`multiple` -- multiple shooting: states and costates as unknowns, condensed out.
 """
