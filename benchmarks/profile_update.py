@@ -5,7 +5,7 @@ reach a realistic state; then the pieces of its compiled update are timed in com
 (``time.thread_time``, median of 7 repeats of ``--reps`` calls):
 
 * ``update``: the whole compiled update (``step_fd``, ``step_single_exact`` or
-  ``step_multiple``) on copies of the same state, the copying subtracted;
+  multiple shooting's ``step_fd``/``step_exact``) on copies of the same state, the copying subtracted;
 * ``F``: one single-shooting evaluation of the optimality function (forward and backward sweep);
 * ``arnoldi x kmax``: ``gmres_start`` and ``kmax`` Arnoldi steps with Givens rotations on vectors
   of ``N * nuc`` entries (the Krylov size of every variant);
@@ -52,8 +52,8 @@ def _build(name, variant, N, warm=300):
 
 
 @njit
-def _no_step(t, x, U, dU, p, S, X, L, mode):
-    """Stands in for ``step_multiple`` in the timing loop of a single-shooting variant."""
+def _no_step(t, x, U, dU, p, S, X, L):
+    """Stands in for multiple shooting's ``step_fd``/``step_exact`` in the timing loop of a single-shooting variant."""
     return 0
 
 
@@ -76,11 +76,12 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
     S, p = ctrl._S, ctrl.p
     U0, dU0, X0, L0 = ctrl.U.copy(), ctrl.dU.copy(), ctrl.X.copy(), ctrl.LMD.copy()
     multiple = variant.startswith("multiple")
-    mode = ctrl._mode if multiple else 0
+    mode = (0 if variant.endswith("exact") else 1) if multiple else 0
     kind = 2 if multiple else (0 if variant.endswith("fd") else 1)
     nuc, nu, nx, kmax = ctrl.nuc, ctrl.nu, ctrl.nx, ctrl.kmax
     step_fd, step_se, scratch = core.step_fd, core.step_single_exact, core.scratch
-    step_m = sys.modules[pkg + ".multiple"].step_multiple if multiple else _no_step
+    msh = sys.modules[pkg + ".multiple"] if multiple else None
+    step_m = (msh.step_exact if mode == 0 else msh.step_fd) if multiple else _no_step
     hl, hr = core.horizon_length, core.horizon_rate
     carve, F, fprob = lin.carve, sh.F, sys.modules[pkg + ".problem"].f
     gstart, arnoldi = gmres_start, arnoldi_givens
@@ -100,7 +101,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
             elif kind == 1:
                 step_se(t, x, U, dU, p, S)
             else:
-                step_m(t, x, U, dU, p, S, X, L, mode)
+                step_m(t, x, U, dU, p, S, X, L)
 
     @njit
     def run_F(n, t, x, U0, S, p):
@@ -131,7 +132,6 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
     out["F"] = _median_us(run_F, reps, t, x, U0, S, p)
     out[f"arnoldi x {kmax}"] = _median_us(run_arnoldi, reps, U0, S)
     if multiple:
-        msh = sys.modules[pkg + ".multiple"]
         residuals, G, lsweep = msh.residuals, msh.G, lin.sweep
 
         @njit

@@ -93,9 +93,10 @@ class CGMRES(NMPCController):
         super().__init__(problem, horizon, settings, params)
         settings = self.settings
         self._linear = self.problem.core("linear")
-        self._msh = self.problem.core("multiple") if settings.shooting == "multiple" else None
         self._multiple = settings.shooting == "multiple"
-        self._mode = 0 if settings.derivatives == "exact" else 1
+        if self._multiple:  # one compiled entry per variant: each compiles only its own path
+            msh = self.problem.core("multiple")
+            self._step_multiple = msh.step_exact if settings.derivatives == "exact" else msh.step_fd
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
         self._advanced = settings.input_timing == "advanced"
         self._allocate(settings.N, settings.kmax)
@@ -253,7 +254,7 @@ class CGMRES(NMPCController):
     def _step(self, t, x, U, dU, X, LMD):
         """One compiled update of ``U``, ``dU`` (and ``X``, ``LMD`` in multiple shooting)."""
         if self._multiple:
-            return self._msh.step_multiple(t, x, U, dU, self.p, self._S, X, LMD, self._mode)
+            return self._step_multiple(t, x, U, dU, self.p, self._S, X, LMD)
         if self._variant == "fd":
             return self._core.step_fd(t, x, U, dU, self.p, self._S)
         return self._core.step_single_exact(t, x, U, dU, self.p, self._S)

@@ -13,7 +13,7 @@ and the continuation asks each of them to decay like ``exp(-zeta t)``. The state
 rates are those that make the state and costate residuals obey it exactly, for a given rate of
 ``U``; GMRES then solves the ``U`` rows for the rate of ``U``.
 
-With finite differences (``mode`` 1, Ohtsuka's and autogenu's form) this is one nonlinear
+With finite differences (:func:`update_fd`, Ohtsuka's and autogenu's form) this is one nonlinear
 function, :func:`G`: the ``H_z`` rows along the trajectories that start from ``x0`` and keep
 ``c`` times the current residuals, ``c = 1 - h zeta``,
 
@@ -24,7 +24,7 @@ so that ``(X' - X) / h`` is the state rate along ``(U' - U) / h`` after a step `
 ``x0``. A product of GMRES is a forward difference of ``G``, like single shooting's of ``F``:
 one ``f`` and one ``(H_x, H_z)`` evaluation per stage, with the stage cache of implicit dynamics.
 
-With exact derivatives (``mode`` 0) the same linear system comes from the sensitivity sweeps of
+With exact derivatives (:func:`update_exact`) the same linear system comes from the sensitivity sweeps of
 :mod:`linear`: the forcing sweep and the rate sweep carry the residual terms, and the products
 are the sweeps of single shooting (a product has no forcing, so its residual terms vanish).
 """
@@ -113,17 +113,52 @@ def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, X, LMD, K, V, Hm, vecs, s
     return m
 
 
-@njit(cache=True, fastmath=FASTMATH)
-def update_multiple(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K, mode):
-    """Advance the unknowns ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt`` in place.
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0):
+    """The residuals at the unknowns, the health figures of the prediction and ``x'`` (``dx0``).
+    Returns ``(T, max |lmd|, min d2H/dv^2, fraction of stages at a dummy maximum)``."""
+    FI, HXI, RU, RX, RL, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
+    T = horizon_length(t, cfg[0], cfg[1])
+    for j in range(NX):
+        X[0, j] = x[j]
+    residuals(t, T, U, X, LMD, p, K, FI, HXI, RU, RX, RL, PX)
+    lmax = max_abs(LMD)
+    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
+    f(t, x, U[0:NUC], p, dx0)
+    return T, lmax, cmin, cfrac
 
-    ``mode`` 1 (finite differences): with ``x1 = x + h x'``, ``t1 = t + h`` and the warm start
-    ``Uw = U + h dU``, GMRES solves ``A z = -zeta RU - (G(Uw) - RU) / h`` with
-    ``A v = (G(Uw + h v) - G(Uw)) / h`` (all at ``(x1, t1)``), ``dU' = dU + z``; the state and
-    costate rates are ``(X' - X) / h`` of one more ``G`` at ``U + h dU'``. ``kmax + 3``
-    evaluations of ``G`` and one of the residuals per update. ``mode`` 0 (exact): the same
-    system from the sensitivity sweeps of :mod:`linear`. ``Xs``, ``Ls``, ``D`` are scratch
-    (trial trajectories, rates).
+
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _advance(U, dU, X, LMD, ws, D, dt):
+    """Advance the unknowns by ``dt`` along their rates; returns the multiple-shooting residual
+    ``sqrt(||RU||^2 + ||RX||^2 + ||RL_1..N||^2)`` of the unknowns before the advance."""
+    RU, RX, RL = ws[2], ws[3], ws[4]
+    N = RU.shape[0]
+    res2 = 0.0
+    for i in range(N):
+        for k in range(NUC):
+            res2 += RU[i, k] * RU[i, k]
+        for j in range(NX):
+            res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
+    for i in range(N * NUC):
+        U[i] += dt * dU[i]
+    for i in range(N + 1):
+        for j in range(NX):
+            X[i, j] += dt * D[0, i, j]
+            LMD[i, j] += dt * D[1, i, j]
+    return math.sqrt(res2)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K):
+    """Advance the unknowns ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt`` in place, by finite
+    differences of :func:`G`.
+
+    With ``x1 = x + h x'``, ``t1 = t + h`` and the warm start ``Uw = U + h dU``, GMRES solves
+    ``A z = -zeta RU - (G(Uw) - RU) / h`` with ``A v = (G(Uw + h v) - G(Uw)) / h`` (all at
+    ``(x1, t1)``), ``dU' = dU + z``; the state and costate rates are ``(X' - X) / h`` of one more
+    ``G`` at ``U + h dU'``: ``kmax + 3`` evaluations of ``G`` and one of the residuals per
+    update. ``Xs``, ``Ls``, ``D`` are scratch (trial trajectories, rates).
 
     Returns ``(sqrt(||RU||^2 + ||RX||^2 + ||RL_1..N||^2), Krylov vectors used, max |U(t + dt)|,
     max |lmd(t)|, min d2H/dv^2 at t, fraction of stages at a maximum in a dummy)``; a non-finite
@@ -135,74 +170,77 @@ def update_multiple(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, X
     N = U.shape[0] // NUC
     n = N * NUC
     ws, _ = carve(W, N)
-    FI, HXI, RU, RX, RL, PX = ws[0], ws[1], ws[2], ws[3], ws[4], ws[5]
-    RUf = RU.reshape(n)
-    T = horizon_length(t, cfg[0], cfg[1])
-    for j in range(NX):
-        X[0, j] = x[j]
-    residuals(t, T, U, X, LMD, p, K, FI, HXI, RU, RX, RL, PX)
-    lmax = max_abs(LMD)
-    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
+    RX, RL = ws[3], ws[4]
+    RUf = ws[2].reshape(n)
     dx0, x1, fbuf = xs[0], xs[1], xs[2]
-    f(t, x, U[0:NUC], p, dx0)
-    r = vecs[0]
-    if mode == 1:
-        t1 = t + h
-        T1 = horizon_length(t1, cfg[0], cfg[1])
-        c = 1.0 - h * zeta
-        for j in range(NX):
-            x1[j] = x[j] + h * dx0[j]
-        Uw, Gw = vecs[1], vecs[2]
-        for i in range(n):
-            Uw[i] = U[i] + h * dU[i]
-        G(Uw, x1, t1, T1, p, RX, RL, c, Xs, Ls, K, fbuf, Gw)
-        inv_h = 1.0 / h
-        for i in range(n):
-            r[i] = -zeta * RUf[i] - (Gw[i] - RUf[i]) * inv_h
-        m = krylov_G(Uw, x1, t1, T1, Gw, r, h, p, RX, RL, c, Xs, Ls, K, V, Hm, vecs, small, fbuf, cfg[5], dU)
-        # the state and costate rates along the solved dU
-        for i in range(n):
-            Uw[i] = U[i] + h * dU[i]
-        G(Uw, x1, t1, T1, p, RX, RL, c, Xs, Ls, K, fbuf, vecs[4])
-        for i in range(N + 1):
-            for j in range(NX):
-                D[0, i, j] = (Xs[i, j] - X[i, j]) * inv_h
-                D[1, i, j] = (Ls[i, j] - LMD[i, j]) * inv_h
-    else:
-        Tdot = horizon_rate(t, cfg[0], cfg[1])
-        zero = x1
-        for j in range(NX):
-            zero[j] = 0.0
-        du = vecs[3]
-        for i in range(n):
-            du[i] = dU[i]
-        sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
-        for i in range(n):
-            r[i] = -r[i]
-        m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
-        # the state and costate rates along the solved du (D), and dU
-        sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], vecs[4])
-        for i in range(n):
-            dU[i] = du[i]
-    res2 = 0.0
-    for i in range(N):
-        for k in range(NUC):
-            res2 += RU[i, k] * RU[i, k]
-        for j in range(NX):
-            res2 += RX[i, j] * RX[i, j] + RL[i + 1, j] * RL[i + 1, j]
+    T, lmax, cmin, cfrac = _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0)
+    t1 = t + h
+    T1 = horizon_length(t1, cfg[0], cfg[1])
+    c = 1.0 - h * zeta
+    for j in range(NX):
+        x1[j] = x[j] + h * dx0[j]
+    r, Uw, Gw = vecs[0], vecs[1], vecs[2]
     for i in range(n):
-        U[i] += dt * dU[i]
+        Uw[i] = U[i] + h * dU[i]
+    G(Uw, x1, t1, T1, p, RX, RL, c, Xs, Ls, K, fbuf, Gw)
+    inv_h = 1.0 / h
+    for i in range(n):
+        r[i] = -zeta * RUf[i] - (Gw[i] - RUf[i]) * inv_h
+    m = krylov_G(Uw, x1, t1, T1, Gw, r, h, p, RX, RL, c, Xs, Ls, K, V, Hm, vecs, small, fbuf, cfg[5], dU)
+    # the state and costate rates along the solved dU
+    for i in range(n):
+        Uw[i] = U[i] + h * dU[i]
+    G(Uw, x1, t1, T1, p, RX, RL, c, Xs, Ls, K, fbuf, vecs[4])
     for i in range(N + 1):
         for j in range(NX):
-            X[i, j] += dt * D[0, i, j]
-            LMD[i, j] += dt * D[1, i, j]
-    return math.sqrt(res2), m, max_abs(U), lmax, cmin, cfrac
+            D[0, i, j] = (Xs[i, j] - X[i, j]) * inv_h
+            D[1, i, j] = (Ls[i, j] - LMD[i, j]) * inv_h
+    res = _advance(U, dU, X, LMD, ws, D, dt)
+    return res, m, max_abs(U), lmax, cmin, cfrac
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def step_multiple(t, x, U, dU, p, S, X, LMD, mode):
-    """:func:`update_multiple` with its scratch carved from ``S``
+def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
+    """:func:`update_fd` with the linear system from the exact sensitivity sweeps: the forcing
+    and the rates from :func:`linear.sweep` with the residual terms, the products from single
+    shooting's sweeps (a product has no forcing, hence no residual terms). Same returns."""
+    if not all_finite(x):
+        return math.nan, -1, math.nan, math.nan, math.nan, math.nan
+    zeta, dt = cfg[3], cfg[4]
+    N = U.shape[0] // NUC
+    n = N * NUC
+    ws, _ = carve(W, N)
+    dx0, zero = xs[0], xs[1]
+    T, lmax, cmin, cfrac = _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0)
+    Tdot = horizon_rate(t, cfg[0], cfg[1])
+    for j in range(NX):
+        zero[j] = 0.0
+    r, du = vecs[0], vecs[3]
+    for i in range(n):
+        du[i] = dU[i]
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
+    for i in range(n):
+        r[i] = -r[i]
+    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
+    # the state and costate rates along the solved du (into D)
+    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], vecs[4])
+    for i in range(n):
+        dU[i] = du[i]
+    res = _advance(U, dU, X, LMD, ws, D, dt)
+    return res, m, max_abs(U), lmax, cmin, cfrac
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def step_fd(t, x, U, dU, p, S, X, LMD):
+    """:func:`update_fd` with its scratch carved from ``S``
     (:func:`spacempc.solver.core.cgmres.scratch`); ``X``, ``LMD`` are the controller's state and
     costate unknowns."""
     cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update_multiple(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K, mode)
+    return update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def step_exact(t, x, U, dU, p, S, X, LMD):
+    """:func:`update_exact` with its scratch carved from ``S`` (see :func:`step_fd`)."""
+    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
+    return update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K)
