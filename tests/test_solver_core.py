@@ -8,7 +8,6 @@ from numba import njit
 from numba.core.errors import TypingError
 
 import spacempc as smp
-from spacempc import codegen
 from spacempc.models import rigid_body
 
 

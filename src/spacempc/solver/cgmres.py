@@ -14,19 +14,19 @@ from .init import zero_horizon_newton
 __all__ = ["CGMRES", "UpdateStats"]
 
 
-SCRATCH_HEAD = 9  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, GMRES dimension, workspace length
+SCRATCH_HEAD = 8  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, workspace length
 
 
-def scratch_views(N: int, kmax: int, nk: int, nw: int, nx: int, nuc: int, nkeep: int):
+def scratch_views(N: int, kmax: int, nw: int, nx: int, nuc: int, nkeep: int):
     """The flat scratch buffer of a controller and its numpy views, in the layout that the
     compiled entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), ``X``, ``LMD``
-    ``(N+1, nx)``, ``V`` ``(kmax+1, nk)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
+    ``(N+1, nx)``, ``V`` ``(kmax+1, N nuc)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
     ``small`` ``(4, kmax+1)``, ``xs`` ``(3, nx)``, ``D`` ``(2, N+1, nx)``, ``W`` ``(nw,)``, ``K``
     ``(N, nkeep)`` (the stage cache of implicit dynamics, ``solver/core/shooting.py``)."""
-    shapes = [(N + 1, nx), (N + 1, nx), (kmax + 1, nk), (kmax + 1, kmax), (5, N * nuc), (4, kmax + 1), (3, nx),
+    shapes = [(N + 1, nx), (N + 1, nx), (kmax + 1, N * nuc), (kmax + 1, kmax), (5, N * nuc), (4, kmax + 1), (3, nx),
               (2, N + 1, nx), (nw,), (N, nkeep)]
     S = np.zeros(SCRATCH_HEAD + sum(int(np.prod(sh)) for sh in shapes))
-    S[6:9] = (kmax, nk, nw)
+    S[6:8] = (kmax, nw)
     views, o = [S[0:6]], SCRATCH_HEAD
     for sh in shapes:
         n = int(np.prod(sh))
@@ -108,7 +108,6 @@ class CGMRES(NMPCController):
 
     def _allocate(self, N: int, kmax: int, U: np.ndarray | None = None, dU: np.ndarray | None = None):
         n = N * self.nuc
-        nk = n  # GMRES dimension: every stage row (u, v, mu), single and multiple shooting
         self._N, self._kmax = N, kmax
         self.U = np.zeros(n) if U is None else U
         self.dU = np.zeros(n) if dU is None else dU
@@ -118,7 +117,7 @@ class CGMRES(NMPCController):
         # Python then unboxes 6-9 arguments instead of 13-16 (numba: ~0.2 us per array)
         nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
         cfg = np.array(self._cfg, dtype=float)
-        self._S, views = scratch_views(N, kmax, nk, nw, self.nx, self.nuc, self._nkeep)
+        self._S, views = scratch_views(N, kmax, nw, self.nx, self.nuc, self._nkeep)
         self._S[: cfg.size] = cfg
         (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
          self._W, self._K) = views

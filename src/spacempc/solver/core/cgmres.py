@@ -16,7 +16,7 @@ from spacempc._jit import FASTMATH
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
 from .linear import carve, sweep_single_exact
-from .problem import NU, NUC, NV, NX, f, hvv
+from .problem import NUC, NV, NX, f, hvv
 from .shooting import NK, F, F_store
 from .views import cube, mat, row, seg
 
@@ -92,7 +92,7 @@ def norm(a):
     return math.sqrt(s)
 
 
-HEAD = 9  # scratch header: cfg (6 entries), kmax, GMRES dimension, workspace length
+HEAD = 8  # scratch header: cfg (6 entries), kmax, workspace length
 
 
 @njit(cache=True, inline="always")
@@ -106,8 +106,8 @@ def scratch(S, N):
     compiled update that carved them, and ``S`` is its argument. The Python side holds numpy
     views of the same layout (:func:`spacempc.solver.cgmres.scratch_views`)."""
     kmax = int(S[6])
-    nk = int(S[7])
-    nw = int(S[8])
+    nw = int(S[7])
+    nk = N * NUC  # GMRES runs over every stage row, single and multiple shooting
     cfg = seg(S, 0, 6)
     o = HEAD
     X = mat(S, o, N + 1, NX)

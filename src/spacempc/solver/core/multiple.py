@@ -215,17 +215,13 @@ def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
     Tdot = horizon_rate(t, cfg[0], cfg[1])
     for j in range(NX):
         zero[j] = 0.0
-    r, du = vecs[0], vecs[3]
-    for i in range(n):
-        du[i] = dU[i]
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
+    r = vecs[0]
+    sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
-    # the state and costate rates along the solved du (into D)
-    sweep(du, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], vecs[4])
-    for i in range(n):
-        dU[i] = du[i]
+    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
+    # the state and costate rates along the solved dU (into D)
+    sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], vecs[4])
     res = _advance(U, dU, X, LMD, ws, D, dt)
     return res, m, max_abs(U), lmax, cmin, cfrac
 
