@@ -4,8 +4,9 @@ At a small grid (default N = 5 on the direct scenario) it times, best of 5 repea
 ``--calls`` calls (wall time, ``time.perf_counter``):
 
 * ``Supervisor.update`` and ``CGMRES.update`` (the public calls);
-* ``CGMRES._step`` and the compiled ``step_fd`` called directly (the same arguments);
-* compiled no-ops taking ``step_fd``'s six arguments and one scalar (numba's dispatch alone);
+* the compiled entry ``step_fd(t, x, S)`` called directly (``S`` the controller's buffer);
+* compiled no-ops taking ``step_fd``'s three arguments, six arguments (the entry's list before
+  the solution and parameters moved into ``S``) and one scalar (numba's dispatch alone);
 * the Python statements of ``CGMRES.update`` one by one (``timeit``).
 
 Differences between rows say what each layer costs. Not a timed test: it measures.
@@ -30,6 +31,11 @@ from spacempc.solver.supervisor import Supervisor
 
 @njit
 def _noop6(t, x, U, dU, p, S):
+    return 0.0, 1, 0.0, 0.0, 0.0, 0.0
+
+
+@njit
+def _noop3(t, x, S):
     return 0.0, 1, 0.0, 0.0, 0.0, 0.0
 
 
@@ -60,22 +66,23 @@ def main(argv=None) -> int:
     x = np.array(s.task.x0, dtype=float)
     ctrl.init(0.0, x)
     sup = Supervisor(ctrl)
-    U, dU, p, S, X, LMD = ctrl.U, ctrl.dU, ctrl.p, ctrl._S, ctrl.X, ctrl.LMD
+    U, dU, p, S = ctrl.U, ctrl.dU, ctrl.p, ctrl._S
     step = ctrl._core.step_fd
     _noop6(1.0, x, U, dU, p, S)
+    _noop3(1.0, x, S)
     _noop1(1.0)
     n = a.calls
     rows = [
         ("Supervisor.update(t, x)", _best_us(lambda: sup.update(1.0, x), n)),
         ("CGMRES.update(t, x)", _best_us(lambda: ctrl.update(1.0, x), n)),
-        ("CGMRES._step(...)", _best_us(lambda: ctrl._step(1.0, x, U, dU, X, LMD), n)),
-        ("compiled step_fd(t, x, U, dU, p, S)", _best_us(lambda: step(1.0, x, U, dU, p, S), n)),
-        ("compiled no-op, the same 6 arguments", _best_us(lambda: _noop6(1.0, x, U, dU, p, S), n)),
+        ("compiled step_fd(t, x, S)", _best_us(lambda: step(1.0, x, S), n)),
+        ("compiled no-op, the same 3 arguments", _best_us(lambda: _noop3(1.0, x, S), n)),
+        ("compiled no-op, 6 arguments (t, x, U, dU, p, S)", _best_us(lambda: _noop6(1.0, x, U, dU, p, S), n)),
         ("compiled no-op, 1 float argument", _best_us(lambda: _noop1(1.0), n)),
         ("empty Python lambda", _best_us(lambda: None, n)),
     ]
     g = {"ctrl": ctrl, "x": x, "np": np, "time": time}
-    stmts = ["np.asarray(x, dtype=np.float64)", "x.shape != (ctrl.nx,)", "ctrl.U[: ctrl.nu].copy()",
+    stmts = ["np.array(x, dtype=np.float64)", "x.shape != ctrl._xshape", "ctrl._u0.copy()",
              "time.perf_counter()", "st = ctrl.stats; st.residual = 1.0; st.iterations = 3; st.status = 'ok'"]
     for stmt in stmts:
         rows.append((f"`{stmt}`", min(timeit.repeat(stmt, globals=g, number=n, repeat=5)) / n * 1e6))

@@ -51,12 +51,6 @@ def _build(name, variant, N, warm=300):
     return ctrl, x, warm * ctrl.dt
 
 
-@njit
-def _no_step(t, x, U, dU, p, S, X, L):
-    """Stands in for multiple shooting's ``step_fd``/``step_exact`` in the timing loop of a single-shooting variant."""
-    return 0
-
-
 def _median_us(fn, reps, *args):
     fn(1, *args)
     out = []
@@ -77,35 +71,27 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
     U0, dU0, X0, L0 = ctrl.U.copy(), ctrl.dU.copy(), ctrl.X.copy(), ctrl.LMD.copy()
     multiple = variant.startswith("multiple")
     mode = (0 if variant.endswith("exact") else 1) if multiple else 0
-    kind = 2 if multiple else (0 if variant.endswith("fd") else 1)
     nuc, nu, nx, kmax = ctrl.nuc, ctrl.nu, ctrl.nx, ctrl.kmax
-    step_fd, step_se, scratch = core.step_fd, core.step_single_exact, core.scratch
+    step, scratch = ctrl._step, core.scratch
     msh = sys.modules[pkg + ".multiple"] if multiple else None
-    step_m = (msh.step_exact if mode == 0 else msh.step_fd) if multiple else _no_step
     hl, hr = core.horizon_length, core.horizon_rate
     carve, F, fprob = lin.carve, sh.F, sys.modules[pkg + ".problem"].f
     gstart, arnoldi = gmres_start, arnoldi_givens
+    # the solution, its rate, the parameters and multiple shooting's unknowns: the buffer's prefix
+    held = ctrl._LMDv.ctypes.data + ctrl._LMDv.nbytes - S.ctypes.data
+    S0, m = S.copy(), held // S.itemsize
 
     @njit
-    def run_update(n, copy_only, t, x, U0, dU0, X0, L0, S, p, mode, kind):
-        U, dU, X, L = U0.copy(), dU0.copy(), X0.copy(), L0.copy()
+    def run_update(n, copy_only, t, x, S0, S):
         for _ in range(n):
-            U[:] = U0
-            dU[:] = dU0
-            X[:, :] = X0
-            L[:, :] = L0
+            S[:m] = S0[:m]
             if copy_only:
                 continue
-            if kind == 0:
-                step_fd(t, x, U, dU, p, S)
-            elif kind == 1:
-                step_se(t, x, U, dU, p, S)
-            else:
-                step_m(t, x, U, dU, p, S, X, L)
+            step(t, x, S)
 
     @njit
     def run_F(n, t, x, U0, S, p):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U0.shape[0] // nuc)
+        cfg, U, dU, pS, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S)
         T = hl(t, cfg[0], cfg[1])
         for _ in range(n):
             F(U0, x, t, T, p, X, LMD, K, xs[2], vecs[0])
@@ -114,7 +100,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
 
     @njit
     def run_arnoldi(n, U0, S):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U0.shape[0] // nuc)
+        cfg, U, dU, pS, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S)
         r = np.sin(np.arange(nk) + 1.0)
         w = np.empty(nk)
         for _ in range(n):
@@ -124,8 +110,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
                     w[i] = r[i] * (k + 1.0) + V[k, i]
                 arnoldi(V, Hm, small[0], small[1], small[2], k, w, 0.0)
 
-    out = {"update": _median_us(run_update, reps, False, t, x, U0, dU0, X0, L0, S, p, mode, kind)
-           - _median_us(run_update, reps, True, t, x, U0, dU0, X0, L0, S, p, mode, kind),
+    out = {"update": _median_us(run_update, reps, False, t, x, S0, S) - _median_us(run_update, reps, True, t, x, S0, S),
            "sizes": f"nx {nx}, nuc {nuc}, nu {nu}, N {N}, kmax {kmax}"}
     if not pieces:
         return out
@@ -137,7 +122,7 @@ def profile(name: str, variant: str, N: int, reps: int, pieces: bool = True) -> 
         @njit
         def run_piece(n, what, t, x, U0, dU0, X0, L0, S, p, mode):
             Nn = U0.shape[0] // nuc
-            cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, Nn)
+            cfg, Ub, dUb, pS, xl, XU, LMDU, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S)
             h, zeta = cfg[2], cfg[3]
             ws, _ = carve(W, Nn)
             T, Tdot = hl(t, cfg[0], cfg[1]), hr(t, cfg[0], cfg[1])

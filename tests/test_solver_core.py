@@ -135,42 +135,63 @@ def _carved_sums(core):
     scratch = core.scratch
 
     @njit
-    def probe(S, N):
-        cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, N)
-        return (cfg.sum(), X.sum(), LMD.sum(), V.sum(), Hm.sum(), vecs.sum(), small.sum(), xs.sum(), D.sum(), W.sum(),
-                K.sum())
+    def probe(S):
+        cfg, U, dU, p, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S)
+        return [cfg.sum(), U.sum(), dU.sum(), p.sum(), xl.sum(), XU.sum(), LMDU.sum(), X.sum(), LMD.sum(), V.sum(), Hm.sum(),
+                vecs.sum(), small.sum(), xs.sum(), D.sum(), W.sum(), K.sum()]
 
     return probe
 
 
+def _public_and_scratch(c):
+    return (c._cfg, c.U, c.dU, c.p, c._xl, c.X, c.LMD, c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W,
+            c._K)
+
+
 def test_scratch_buffer_layout_and_rebinding():
-    """Every scratch array is a view of one flat buffer; set_grid rebuilds it with the same
-    settings; the public solution arrays stay the controller's own (rebinding them works)."""
+    """The solution, its rate, the parameters, multiple shooting's unknowns and every scratch
+    array are views of one flat buffer, carved alike by Python and the compiled entries;
+    set_grid rebuilds it with the same settings and parameters; assigning a public array copies
+    into the buffer (the next update reads it), with its shape checked."""
     ocp = rigid_body()
-    c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10, kmax=4, shooting="multiple"))
-    for a in (c._cfg, c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W):
-        assert np.shares_memory(a, c._S)
+    c = smp.CGMRES(ocp, smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10, kmax=4, shooting="multiple"),
+                   params={"m": 123.0})
+    for a in _public_and_scratch(c):
+        assert a.size == 0 or np.shares_memory(a, c._S)
     assert c._K.shape == (10, 0)  # explicit dynamics: no stage cache
-    for a in (c.U, c.dU, c.X, c.LMD, c.p):
-        assert not np.shares_memory(a, c._S)
     assert c._V.shape == (5, 10 * c.nuc) and c._D.shape == (2, 11, c.nx)
-    cfg = c._cfg.copy()
+    cfg, p = c._cfg.copy(), c.p.copy()
+    assert p[ocp.param_names.index("m")] == 123.0
     c.set_grid(N=16, kmax=6)
     np.testing.assert_array_equal(c._cfg, cfg)
+    np.testing.assert_array_equal(c.p, p)
     assert c._V.shape == (7, 16 * c.nuc) and c._W.size == c._linear.workspace_size(16)
+    assert c.U.shape == (16 * c.nuc,) and c.X.shape == (17, c.nx)
     # the compiled carving reads the same layout: fill every view with its index, read back
-    for k, a in enumerate((c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W, c._K)):
+    views = _public_and_scratch(c)
+    for k, a in enumerate(views):
         a[...] = k + 1.0
-    sums = _carved_sums(c._core)(c._S, 16)
-    expected = [float(c._cfg.sum())] + [float((k + 1) * a.size) for k, a in enumerate(
-        (c._X, c._LMD, c._V, c._Hm, c._vecs, c._small, c._xs, c._D, c._W, c._K))]
-    assert list(sums) == expected
+    assert _carved_sums(c._core)(c._S) == [float((k + 1) * a.size) for k, a in enumerate(views)]
     x = np.array([3.0, 0.4])
     c.init(0.0, x)
     U = c.U.copy()
-    c.U = U.copy()  # rebinding the solution: the next update reads the new array
+    c.U = U + 0.5  # assigning the solution: copied into the buffer, the next update reads it
+    assert np.shares_memory(c.U, c._S) and np.array_equal(c.U, U + 0.5)
     c.update(0.0, x)
-    assert not np.array_equal(c.U, U)
+    assert not np.array_equal(c.U, U + 0.5)
+    # the last state is the buffer's copy of x, not the caller's array
+    assert np.array_equal(c._x_last, x) and np.shares_memory(c._x_last, c._S)
+    x[0] = 99.0
+    assert c._x_last[0] == 3.0
+    with pytest.raises(ValueError, match="finite"):
+        c.update(0.01, [np.nan, 0.4])
+    assert c._x_last[0] == 3.0  # a rejected state is not kept
+    c.p = p  # likewise the parameters
+    np.testing.assert_array_equal(c.p, p)
+    with pytest.raises(ValueError, match=r"U: expected shape \(96,\), got \(3,\)"):
+        c.U = np.zeros(3)
+    with pytest.raises(ValueError, match="p: expected shape"):
+        c.p = np.zeros(1)
 
 
 @pytest.mark.parametrize("residual_limit", [1e9, 1e-12])

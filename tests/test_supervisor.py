@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import spacempc as smp
 from spacempc.sim import faults as fl
 from spacempc import scenario as sc
 from spacempc.sim.simulate import simulate
@@ -191,6 +192,25 @@ def test_supervisor_passes_the_controller_interface_through():
     assert (sup.nx, sup.nu, sup.dt, sup.state_names) == (2, 2, 0.01, ["a", "b"])
     with pytest.raises(ValueError, match="shape"):
         sup.update(0.0, np.zeros(3))
+
+
+def test_supervised_cgmres_checks_the_state_it_passes_through():
+    """The fast path hands x to CGMRES unconverted: a list is accepted like an array, a state of
+    the wrong shape raises the supervisor's ValueError with nothing changed, a non-finite one is
+    a failed update with the fallback."""
+    ctrl = smp.CGMRES(smp.models.rigid_body(), smp.Horizon(3.0, 1.0), smp.SolverSettings(N=10))
+    sup = Supervisor(ctrl, reinit=False)
+    sup.init(0.0, [3.0, 0.4])
+    u_list = sup.update(0.0, [3.0, 0.4])
+    assert sup.stats.status == "ok" and u_list.shape == (2,)
+    U = ctrl.U.copy()
+    with pytest.raises(ValueError, match=r"x: expected a state of shape \(2,\), got \(3,\)"):
+        sup.update(0.01, np.zeros(3))
+    np.testing.assert_array_equal(ctrl.U, U)
+    u = sup.update(0.01, [np.nan, 0.4])
+    assert sup.stats.status == "failed" and "non-finite measurement" in sup.stats.reason
+    np.testing.assert_array_equal(u, np.zeros(2))
+    np.testing.assert_array_equal(ctrl.U, U)
 
 
 def test_residual_warn_marks_degraded_but_applies():

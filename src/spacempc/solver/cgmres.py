@@ -14,19 +14,23 @@ from .init import zero_horizon_newton
 __all__ = ["CGMRES", "UpdateStats"]
 
 
-SCRATCH_HEAD = 8  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, workspace length
+SCRATCH_HEAD = 10  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, workspace length, N, parameters
 
 
-def scratch_views(N: int, kmax: int, nw: int, nx: int, nuc: int, nkeep: int):
-    """The flat scratch buffer of a controller and its numpy views, in the layout that the
-    compiled entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), ``X``, ``LMD``
-    ``(N+1, nx)``, ``V`` ``(kmax+1, N nuc)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
+def scratch_views(N: int, kmax: int, nw: int, nx: int, nuc: int, nkeep: int, npar: int):
+    """The flat buffer of a controller and its numpy views, in the layout that the compiled
+    entries carve (``solver/core/cgmres.py:scratch``): ``cfg`` (6), the solution ``U`` and its
+    rate ``dU`` ``(N nuc,)``, the parameters ``p`` ``(npar,)``, the last update's state ``xl``
+    ``(nx,)``, the state and costate unknowns
+    of multiple shooting ``X``, ``LMD`` ``(N+1, nx)``, then scratch: the prediction ``(N+1, nx)``
+    twice, ``V`` ``(kmax+1, N nuc)``, ``Hm`` ``(kmax+1, kmax)``, ``vecs`` ``(5, N nuc)``,
     ``small`` ``(4, kmax+1)``, ``xs`` ``(3, nx)``, ``D`` ``(2, N+1, nx)``, ``W`` ``(nw,)``, ``K``
     ``(N, nkeep)`` (the stage cache of implicit dynamics, ``solver/core/shooting.py``)."""
-    shapes = [(N + 1, nx), (N + 1, nx), (kmax + 1, N * nuc), (kmax + 1, kmax), (5, N * nuc), (4, kmax + 1), (3, nx),
-              (2, N + 1, nx), (nw,), (N, nkeep)]
+    n = N * nuc
+    shapes = [(n,), (n,), (npar,), (nx,), (N + 1, nx), (N + 1, nx), (N + 1, nx), (N + 1, nx), (kmax + 1, n),
+              (kmax + 1, kmax), (5, n), (4, kmax + 1), (3, nx), (2, N + 1, nx), (nw,), (N, nkeep)]
     S = np.zeros(SCRATCH_HEAD + sum(int(np.prod(sh)) for sh in shapes))
-    S[6:8] = (kmax, nw)
+    S[6:10] = (kmax, nw, N, npar)
     views, o = [S[0:6]], SCRATCH_HEAD
     for sh in shapes:
         n = int(np.prod(sh))
@@ -94,11 +98,16 @@ class CGMRES(NMPCController):
         settings = self.settings
         self._linear = self.problem.core("linear")
         self._multiple = settings.shooting == "multiple"
-        if self._multiple:  # one compiled entry per variant: each compiles only its own path
+        # one compiled entry per variant, each compiling only its own path: step(t, x, S) updates
+        # the solution held in the buffer S in place
+        if self._multiple:
             msh = self.problem.core("multiple")
-            self._step_multiple = msh.step_exact if settings.derivatives == "exact" else msh.step_fd
+            self._step = msh.step_exact if settings.derivatives == "exact" else msh.step_fd
+        else:
+            self._step = self._core.step_fd if settings.derivatives == "fd" else self._core.step_single_exact
         self._variant = "fd" if (not self._multiple and settings.derivatives == "fd") else "linear"
         self._advanced = settings.input_timing == "advanced"
+        self._xshape = (self.nx,)
         self._allocate(settings.N, settings.kmax)
 
     # ------------------------------------------------------------------ sizes
@@ -107,24 +116,86 @@ class CGMRES(NMPCController):
         return self._kmax
 
     def _allocate(self, N: int, kmax: int, U: np.ndarray | None = None, dU: np.ndarray | None = None):
-        n = N * self.nuc
         self._N, self._kmax = N, kmax
-        self.U = np.zeros(n) if U is None else U
-        self.dU = np.zeros(n) if dU is None else dU
-        self.X = np.zeros((N + 1, self.nx))  # multiple shooting: independent states, costates
-        self.LMD = np.zeros((N + 1, self.nx))
-        # every scratch array of the compiled update lives in one flat buffer: a call from
-        # Python then unboxes 6-9 arguments instead of 13-16 (numba: ~0.2 us per array)
+        # the solution, its rate, the parameters, the unknowns of multiple shooting and every
+        # scratch array of the compiled update live in one flat buffer: a call from Python then
+        # unboxes three arguments, (t, x, S), and no array it counts references on
         nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
         cfg = np.array(self._cfg, dtype=float)
-        self._S, views = scratch_views(N, kmax, nw, self.nx, self.nuc, self._nkeep)
-        self._S[: cfg.size] = cfg
-        (self._cfg, self._X, self._LMD, self._V, self._Hm, self._vecs, self._small, self._xs, self._D,
-         self._W, self._K) = views
+        p = self._pv
+        self._S, views = scratch_views(N, kmax, nw, self.nx, self.nuc, self._nkeep, p.size)
+        (self._cfg, self._Uv, self._dUv, self._pv, self._xl, self._Xv, self._LMDv, self._X, self._LMD, self._V, self._Hm,
+         self._vecs, self._small, self._xs, self._D, self._W, self._K) = views
+        self._cfg[:] = cfg
+        self._pv[:] = p
+        if U is not None:
+            self._Uv[:] = U
+        if dU is not None:
+            self._dUv[:] = dU
+        self._u0 = self._Uv[: self.nu]  # u_0 of U: what update returns (a copy of it)
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
                 raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")
+
+    # ------------------------------------------------------------------ the buffer's public views
+    def _assign(self, name: str, view: np.ndarray, value) -> None:
+        value = np.asarray(value, dtype=float)
+        if value.shape != view.shape:
+            raise ValueError(f"{name}: expected shape {view.shape}, got {value.shape}")
+        view[...] = value
+
+    @property
+    def U(self) -> np.ndarray:
+        """The solution, ``(N * nuc,)``: stages ``(u, v, mu)`` one after the other (a view of
+        the controller's buffer; assigning copies into it)."""
+        return self._Uv
+
+    @U.setter
+    def U(self, value) -> None:
+        self._assign("U", self._Uv, value)
+
+    @property
+    def dU(self) -> np.ndarray:
+        """The rate ``U'`` of the solution, ``(N * nuc,)``, 1/s (the warm start of the next
+        GMRES; a view, assigning copies into it)."""
+        return self._dUv
+
+    @dU.setter
+    def dU(self, value) -> None:
+        self._assign("dU", self._dUv, value)
+
+    @property
+    def X(self) -> np.ndarray:
+        """Multiple shooting's state unknowns ``X_0..X_N``, ``(N + 1, nx)`` (a view; unused by
+        single shooting, see :meth:`predicted_states`)."""
+        return self._Xv
+
+    @X.setter
+    def X(self, value) -> None:
+        self._assign("X", self._Xv, value)
+
+    @property
+    def LMD(self) -> np.ndarray:
+        """Multiple shooting's costate unknowns ``lmd_0..lmd_N``, ``(N + 1, nx)`` (a view)."""
+        return self._LMDv
+
+    @LMD.setter
+    def LMD(self, value) -> None:
+        self._assign("LMD", self._LMDv, value)
+
+    @property
+    def p(self) -> np.ndarray:
+        """Parameter values of the controller's model, in ``problem.ocp.param_names`` order (a
+        view of the buffer: changing an entry changes the next update; assigning copies in)."""
+        return self._pv
+
+    @p.setter
+    def p(self, value) -> None:
+        if "_pv" not in self.__dict__:  # the base constructor: _allocate moves it into the buffer
+            self._pv = np.array(value, dtype=float)
+        else:
+            self._assign("p", self._pv, value)
 
     def set_grid(self, N: int | None = None, kmax: int | None = None) -> None:
         """Change the horizon grid ``N`` and/or GMRES size ``kmax`` at run time (no recompiling).
@@ -246,17 +317,10 @@ class CGMRES(NMPCController):
             self._sync(t, x)
 
     def _warm_up(self, t: float, x: np.ndarray) -> None:
-        """Run the compiled update once on copies, so that numba's compilation (or loading from
-        the disk cache) happens here and the first real ``update`` is as fast as the others."""
-        self._step(t, x, self.U.copy(), self.dU.copy(), self.X.copy(), self.LMD.copy())
-
-    def _step(self, t, x, U, dU, X, LMD):
-        """One compiled update of ``U``, ``dU`` (and ``X``, ``LMD`` in multiple shooting)."""
-        if self._multiple:
-            return self._step_multiple(t, x, U, dU, self.p, self._S, X, LMD)
-        if self._variant == "fd":
-            return self._core.step_fd(t, x, U, dU, self.p, self._S)
-        return self._core.step_single_exact(t, x, U, dU, self.p, self._S)
+        """Run the compiled update once on a copy of the buffer, so that numba's compilation (or
+        loading from the disk cache) happens here and the first real ``update`` is as fast as
+        the others."""
+        self._step(t, x, self._S.copy())
 
     def solve(self, t: float, x, tol: float = 1e-8, maxiter: int = 100) -> float:
         """Converge ``F(U, x, t) = 0`` at fixed ``(t, x)`` by Newton–GMRES, from the current ``U``.
@@ -367,16 +431,18 @@ class CGMRES(NMPCController):
             untouched).
         """
         tic = time.perf_counter()
-        x = np.array(x, dtype=np.float64)  # a copy: kept as the last state, never the caller's array
-        if x.shape != (self.nx,):
+        x = np.ascontiguousarray(x, dtype=np.float64)  # no copy of a float64 vector
+        if x.shape != self._xshape:
             self._check_x(x)
-        u = None if self._advanced else self.U[: self.nu].copy()  # u_0 of U(t), before the advance
-        res, k, umax, lmax, cmin, cfrac = self._step(float(t), x, self.U, self.dU, self.X, self.LMD)
+        u = None if self._advanced else self._u0.copy()  # u_0 of U(t), before the advance
+        # the compiled entry updates the solution in the buffer and copies x into its slot xl,
+        # the last state (never the caller's array)
+        res, k, umax, lmax, cmin, cfrac = self._step(float(t), x, self._S)
         if k < 0:
             raise ValueError(f"x: expected a finite state ({', '.join(self.state_names)}), got {x.tolist()}")
         if self._advanced:
-            u = self.U[: self.nu].copy()  # u_0 of U(t + dt)
-        self._t_last, self._x_last = t, x
+            u = self._u0.copy()  # u_0 of U(t + dt)
+        self._t_last, self._x_last = t, self._xl
         st = self.stats
         st.residual = res
         st.iterations = k

@@ -273,20 +273,18 @@ class Supervisor:
         numpy.ndarray, shape (nu,)
         """
         tic = time.perf_counter()
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self._nx,):
-            raise ValueError(f"x: expected a state of shape ({self._nx},), got {x.shape}")
         st = self.stats
         st.reinitialised = False
         t = float(t)
         if self._fast and not self._need_reinit and t - t == 0.0:  # t finite
-            # the controller checks x itself, in its compiled update, before touching anything
-            # (a non-finite x raises ValueError there) and returns a fresh (nu,) float array:
-            # no scan of x first, no copies
+            # the controller checks x itself (its shape, and in its compiled update that it is
+            # finite) before touching anything, raising ValueError, and returns a fresh (nu,)
+            # float array: no conversion or scan of x first, no copies
             ctrl = self.controller
             try:
                 u = ctrl.update(t, x)
             except Exception as e:
+                x = self._state(x)  # a state of the wrong shape raises here, as below
                 if not _within(x, math.inf):
                     u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
                     st.update_time_s = time.perf_counter() - tic
@@ -294,8 +292,13 @@ class Supervisor:
                 u, reason = None, f"update raised {type(e).__name__}: {e}"
             else:
                 u, reason = self._check(t, x, u, ctrl.stats, True)
+                if reason:  # recovery, the fallback and the log read x as an array
+                    x = self._state(x)
             u = self._settle(t, x, u, reason)
-        elif not (math.isfinite(t) and _within(x, math.inf)):
+            st.update_time_s = time.perf_counter() - tic
+            return u
+        x = self._state(x)
+        if not (math.isfinite(t) and _within(x, math.inf)):
             u = self._fail(t, f"non-finite measurement x = {x.tolist()} at t = {t!r}", reinit=False)
         else:
             u = None
@@ -309,6 +312,12 @@ class Supervisor:
         return u
 
     # -- internals --------------------------------------------------------------------------
+    def _state(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self._nx,):
+            raise ValueError(f"x: expected a state of shape ({self._nx},), got {x.shape}")
+        return x
+
     def _settle(self, t: float, x: np.ndarray, u, reason: str) -> np.ndarray:
         """After the inner update: accept ``u``, or re-initialise and retry, or fall back."""
         st = self.stats

@@ -92,24 +92,45 @@ def norm(a):
     return math.sqrt(s)
 
 
-HEAD = 8  # scratch header: cfg (6 entries), kmax, workspace length
+HEAD = 10  # buffer header: cfg (6 entries), kmax, workspace length, N, number of parameters
 
 
 @njit(cache=True, inline="always")
-def scratch(S, N):
-    """Views of the flat scratch buffer ``S`` of a controller with grid ``N``:
-    ``(cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K)`` (shapes in the module docstring; ``D``
-    ``(2, N+1, NX)``, ``W`` the linear-sweep workspace, ``K`` ``(N, NK)`` the stage cache of
-    :mod:`shooting`). One buffer instead of ten arrays keeps
-    the compiled entries' argument lists short: numba unboxes every array argument of a call
-    from Python (~0.2 us each). The views are borrowed (:mod:`views`): they live only inside the
-    compiled update that carved them, and ``S`` is its argument. The Python side holds numpy
-    views of the same layout (:func:`spacempc.solver.cgmres.scratch_views`)."""
+def scratch(S):
+    """Views of the flat buffer ``S`` of a controller:
+    ``(cfg, U, dU, p, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K)``.
+
+    ``U``, ``dU`` ``(N NUC,)`` are the solution and its rate, ``p`` the parameter values,
+    ``xl`` ``(NX,)`` the state of the last update (:func:`keep_state`), ``XU``, ``LMDU`` ``(N+1, NX)`` the state and costate unknowns of multiple shooting; the rest
+    is scratch (shapes in the module docstring; ``D`` ``(2, N+1, NX)``, ``W`` the linear-sweep
+    workspace, ``K`` ``(N, NK)`` the stage cache of :mod:`shooting`). The grid ``N``, ``kmax``
+    and the sizes of ``W`` and ``p`` are read from the header.
+
+    One buffer instead of sixteen arrays keeps the compiled entries' argument lists at
+    ``(t, x, S)``: numba unboxes every array argument of a call from Python (a memory block
+    each, ~0.1 us), and counts references on the arrays it unboxed wherever the update passes
+    or slices them. The views are borrowed (:mod:`views`): they live only inside the compiled
+    update that carved them, and ``S`` is its argument. The Python side holds numpy views of
+    the same layout (:func:`spacempc.solver.cgmres.scratch_views`)."""
     kmax = int(S[6])
     nw = int(S[7])
+    N = int(S[8])
+    npar = int(S[9])
     nk = N * NUC  # GMRES runs over every stage row, single and multiple shooting
     cfg = seg(S, 0, 6)
     o = HEAD
+    U = seg(S, o, nk)
+    o += nk
+    dU = seg(S, o, nk)
+    o += nk
+    p = seg(S, o, npar)
+    o += npar
+    xl = seg(S, o, NX)
+    o += NX
+    XU = mat(S, o, N + 1, NX)
+    o += (N + 1) * NX
+    LMDU = mat(S, o, N + 1, NX)
+    o += (N + 1) * NX
     X = mat(S, o, N + 1, NX)
     o += (N + 1) * NX
     LMD = mat(S, o, N + 1, NX)
@@ -118,8 +139,8 @@ def scratch(S, N):
     o += (kmax + 1) * nk
     Hm = mat(S, o, kmax + 1, kmax)
     o += (kmax + 1) * kmax
-    vecs = mat(S, o, 5, N * NUC)
-    o += 5 * N * NUC
+    vecs = mat(S, o, 5, nk)
+    o += 5 * nk
     small = mat(S, o, 4, kmax + 1)
     o += 4 * (kmax + 1)
     xs = mat(S, o, 3, NX)
@@ -129,7 +150,18 @@ def scratch(S, N):
     W = seg(S, o, nw)
     o += nw
     K = mat(S, o, N, NK)
-    return cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K
+    return cfg, U, dU, p, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K
+
+
+@njit(cache=True, inline="always")
+def keep_state(x, xl, out):
+    """Copy the state ``x`` of an update that used it (``out[1] >= 0``) into the buffer's slot
+    ``xl``; returns ``out``. The controller's last state is then a copy that Python did not have
+    to allocate."""
+    if out[1] >= 0:
+        for j in range(NX):
+            xl[j] = x[j]
+    return out
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -320,14 +352,15 @@ def sync_trajectories(t, x, U, X, LMD, K, p, cfg, fbuf, out):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def step_fd(t, x, U, dU, p, S):
-    """:func:`update` with its scratch carved from the flat buffer ``S`` (:func:`scratch`)."""
-    cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs)
+def step_fd(t, x, S):
+    """:func:`update` on the solution, parameters and scratch carved from the controller's
+    flat buffer ``S`` (:func:`scratch`)."""
+    cfg, U, dU, p, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S)
+    return keep_state(x, xl, update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs))
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def step_single_exact(t, x, U, dU, p, S):
-    """:func:`update_single_exact` with its scratch carved from ``S`` (:func:`scratch`)."""
-    cfg, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K)
+def step_single_exact(t, x, S):
+    """:func:`update_single_exact` on the arrays carved from ``S`` (:func:`scratch`)."""
+    cfg, U, dU, p, xl, XU, LMDU, X, LMD, V, Hm, vecs, small, xs, D, W, K = scratch(S)
+    return keep_state(x, xl, update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K))

@@ -37,7 +37,8 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
-from .cgmres import all_finite, dummy_curvature, horizon_length, horizon_rate, krylov_single_exact, max_abs, scratch
+from .cgmres import (all_finite, dummy_curvature, horizon_length, horizon_rate, keep_state, krylov_single_exact, max_abs,
+                     scratch)
 from .linear import carve, sweep
 from .problem import NUC, NX, f, phix
 from .shooting import f_keep, hxhu_kept
@@ -227,16 +228,15 @@ def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def step_fd(t, x, U, dU, p, S, X, LMD):
-    """:func:`update_fd` with its scratch carved from ``S``
-    (:func:`spacempc.solver.core.cgmres.scratch`); ``X``, ``LMD`` are the controller's state and
-    costate unknowns."""
-    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K)
+def step_fd(t, x, S):
+    """:func:`update_fd` on the unknowns, parameters and scratch carved from the controller's
+    flat buffer ``S`` (:func:`spacempc.solver.core.cgmres.scratch`)."""
+    cfg, U, dU, p, xl, X, LMD, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S)
+    return keep_state(x, xl, update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K))
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def step_exact(t, x, U, dU, p, S, X, LMD):
-    """:func:`update_exact` with its scratch carved from ``S`` (see :func:`step_fd`)."""
-    cfg, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S, U.shape[0] // NUC)
-    return update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K)
+def step_exact(t, x, S):
+    """:func:`update_exact` on the arrays carved from ``S`` (see :func:`step_fd`)."""
+    cfg, U, dU, p, xl, X, LMD, Xs, Ls, V, Hm, vecs, small, xs, D, W, K = scratch(S)
+    return keep_state(x, xl, update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K))
