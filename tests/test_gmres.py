@@ -57,3 +57,47 @@ def test_matrix_free_operator_and_bad_arguments():
         gmres(A, np.ones(2), x0=np.ones(3))
     with pytest.raises(ValueError, match="matrix"):
         gmres(np.ones((3, 3)), np.ones(2))
+
+
+def test_vectorised_dot_gives_the_bits_of_the_scalar_partial_sums():
+    """GMRES's dot product computes its eight partial sums four lanes at a time; every lane is
+    the chain of fused multiply-adds that the scalar code would run, so the bits are the same
+    for every length (the vector part, the tail and both) and scale."""
+    import sys
+
+    from numba import njit
+
+    from spacempc._jit import FASTMATH
+
+    dot = sys.modules["spacempc.solver.gmres"]._dot
+
+    @njit(fastmath=FASTMATH)
+    def vector(a, b):
+        return dot(a, b)
+
+    @njit(fastmath=FASTMATH)
+    def scalar(a, b):
+        n = a.shape[0]
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+        m = n - n % 8
+        for i in range(0, m, 8):
+            s0 += a[i] * b[i]
+            s1 += a[i + 1] * b[i + 1]
+            s2 += a[i + 2] * b[i + 2]
+            s3 += a[i + 3] * b[i + 3]
+            s4 += a[i + 4] * b[i + 4]
+            s5 += a[i + 5] * b[i + 5]
+            s6 += a[i + 6] * b[i + 6]
+            s7 += a[i + 7] * b[i + 7]
+        for i in range(m, n):
+            s0 += a[i] * b[i]
+        return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+
+    rng = np.random.default_rng(3)
+    for n in list(range(0, 41)) + [149, 300, 1001]:
+        for _ in range(10):
+            a = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, size=n)
+            b = rng.normal(size=n)
+            assert vector(a, b) == scalar(a, b)
+    a = np.arange(20.0)
+    assert vector(a, a) == float(a @ a)  # exact in floating point: small integers

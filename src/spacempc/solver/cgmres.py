@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import time
+import math
+from time import perf_counter
 
 import numpy as np
 
@@ -14,6 +15,7 @@ from .init import zero_horizon_newton
 __all__ = ["CGMRES", "UpdateStats"]
 
 
+_contiguous, _F8 = np.ascontiguousarray, np.float64  # update's conversion of x, looked up once
 SCRATCH_HEAD = 10  # solver/core/cgmres.py HEAD: cfg (6 entries), kmax, workspace length, N, parameters
 
 
@@ -430,8 +432,8 @@ class CGMRES(NMPCController):
             For a state of the wrong shape or with non-finite entries (the solution is left
             untouched).
         """
-        tic = time.perf_counter()
-        x = np.ascontiguousarray(x, dtype=np.float64)  # no copy of a float64 vector
+        tic = perf_counter()
+        x = _contiguous(x, dtype=_F8)  # no copy of a float64 vector
         if x.shape != self._xshape:
             self._check_x(x)
         u = None if self._advanced else self._u0.copy()  # u_0 of U(t), before the advance
@@ -446,12 +448,12 @@ class CGMRES(NMPCController):
         st = self.stats
         st.residual = res
         st.iterations = k
-        st.status = STATUS_OK if res == res and res < np.inf and umax < np.inf else STATUS_FAILED
+        st.status = STATUS_OK if res < math.inf and umax < math.inf else STATUS_FAILED  # False for nan too
         st.solution_max = umax
         st.costate_max = lmax
         st.dummy_curvature_min = cmin
         st.dummy_maxima_fraction = cfrac
-        st.update_time_s = time.perf_counter() - tic
+        st.update_time_s = perf_counter() - tic
         return u
 
     # ------------------------------------------------------------------ views

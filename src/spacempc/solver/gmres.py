@@ -16,6 +16,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.core.errors import TypingError
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array
 
 from .._jit import njit_cached
 from .core.views import row
@@ -23,26 +29,55 @@ from .core.views import row
 __all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
 
 
+@intrinsic
+def _partial_sums8(typingctx, a, b, m):
+    """The eight partial sums ``s_l = sum a[i + l] b[i + l]`` over ``i = 0, 8, ..., m - 8`` of
+    two C-contiguous float64 vectors (``m`` a multiple of 8, at most their length), each a chain
+    of fused multiply-adds, computed four lanes at a time.
+
+    LLVM does not vectorise the eight scalar running sums of :func:`_dot` by itself (its
+    superword vectoriser leaves loop-carried sums alone), so this emits the vector code: two
+    ``<4 x double>`` accumulators, lanes 0-3 and 4-7, each lane the same chain of
+    ``llvm.fmuladd`` that a scalar ``s += a * b`` is under ``contract`` fast-math. Every lane
+    sees the same operations in the same order as the scalar code, so the bits are the same
+    (``tests/test_gmres.py`` compares them)."""
+    for v in (a, b):
+        if not (isinstance(v, types.Array) and v.dtype == types.float64 and v.ndim == 1 and v.layout == "C"):
+            raise TypingError(f"_partial_sums8: expected C-contiguous float64 vectors, got {a} and {b}")
+    sig = types.UniTuple(types.float64, 8)(a, b, types.intp)
+
+    def codegen(context, builder, sig, args):
+        A = make_array(sig.args[0])(context, builder, value=args[0])
+        B = make_array(sig.args[1])(context, builder, value=args[1])
+        v4 = ir.VectorType(ir.DoubleType(), 4)
+        pv4 = v4.as_pointer()
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v4, [v4, v4, v4]), "llvm.fmuladd.v4f64")
+        intp = context.get_value_type(types.intp)
+        acc = [cgutils.alloca_once_value(builder, ir.Constant(v4, [0.0] * 4)) for _ in range(2)]
+        with cgutils.for_range_slice(builder, ir.Constant(intp, 0), args[2], ir.Constant(intp, 8), intp=intp) as (i, _):
+            for h in range(2):
+                j = builder.add(i, ir.Constant(intp, 4 * h))
+                x = builder.load(builder.bitcast(builder.gep(A.data, [j]), pv4), align=8)
+                y = builder.load(builder.bitcast(builder.gep(B.data, [j]), pv4), align=8)
+                builder.store(builder.call(fma, [x, y, builder.load(acc[h])]), acc[h])
+        i32 = ir.IntType(32)
+        sums = [builder.extract_element(builder.load(acc[h]), ir.Constant(i32, k)) for h in range(2) for k in range(4)]
+        return context.make_tuple(builder, sig.return_type, sums)
+
+    return sig, codegen
+
+
 @njit_cached(inline="always")
 def _dot(a, b):
-    """``a . b`` with eight interleaved partial sums, combined pairwise.
+    """``a . b`` with eight interleaved partial sums (:func:`_partial_sums8`), combined pairwise.
 
     A single running sum is a chain of dependent fused multiply-adds, latency-bound at one term
     per 4 cycles (fast-math ``reassoc``, which would let LLVM split it, is off: see
-    :mod:`spacempc._jit`). Eight independent sums keep the FMA units busy. The order is fixed
-    by the source, so every compile gives the same bits."""
+    :mod:`spacempc._jit`). Eight independent sums keep the FMA units busy, four lanes per
+    instruction. The order is fixed by the source, so every compile gives the same bits."""
     n = a.shape[0]
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
     m = n - n % 8
-    for i in range(0, m, 8):
-        s0 += a[i] * b[i]
-        s1 += a[i + 1] * b[i + 1]
-        s2 += a[i + 2] * b[i + 2]
-        s3 += a[i + 3] * b[i + 3]
-        s4 += a[i + 4] * b[i + 4]
-        s5 += a[i + 5] * b[i + 5]
-        s6 += a[i + 6] * b[i + 6]
-        s7 += a[i + 7] * b[i + 7]
+    s0, s1, s2, s3, s4, s5, s6, s7 = _partial_sums8(a, b, m)
     for i in range(m, n):
         s0 += a[i] * b[i]
     return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
