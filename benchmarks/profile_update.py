@@ -10,7 +10,7 @@ reach a realistic state; then the pieces of its compiled update are timed in com
 * ``arnoldi x kmax``: ``gmres_start`` and ``kmax`` Arnoldi steps with Givens rotations on vectors
   of ``N * nuc`` entries (the Krylov size of every variant);
 * multiple shooting only: ``residuals`` (``f``, ``H_x``, ``H_z`` and the state and costate
-  residuals at the unknowns, once per update) and one evaluation of ``G`` (``fd``: ``kmax + 3``
+  residuals at the unknowns, once per update) and one evaluation of ``G`` (``fd``: ``kmax + 1``
   per update) or one sensitivity sweep with the residual terms (``exact``: 2 per update, beside
   ``kmax`` sweeps of single shooting).
 

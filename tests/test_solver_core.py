@@ -165,7 +165,10 @@ def test_scratch_buffer_layout_and_rebinding():
     c.set_grid(N=16, kmax=6)
     np.testing.assert_array_equal(c._cfg, cfg)
     np.testing.assert_array_equal(c.p, p)
-    assert c._V.shape == (7, 16 * c.nuc) and c._W.size == c._linear.workspace_size(16)
+    # multiple/fd keeps the trajectories of its kmax Krylov products after the sweep workspace
+    store = c.problem.core("multiple").trajectory_store_size(16, 6)
+    assert store == 2 * 6 * 17 * c.nx
+    assert c._V.shape == (7, 16 * c.nuc) and c._W.size == c._linear.workspace_size(16) + store
     assert c.U.shape == (16 * c.nuc,) and c.X.shape == (17, c.nx)
     # the compiled carving reads the same layout: fill every view with its index, read back
     views = _public_and_scratch(c)

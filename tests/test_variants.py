@@ -64,6 +64,32 @@ def test_multiple_shooting_step_equals_single_shooting_at_a_consistent_point(der
     np.testing.assert_allclose(res["multiple"], res["single"], rtol=tol, atol=tol * np.abs(res["single"]).max())
 
 
+@pytest.mark.parametrize("builder,x", [(rigid_body, [2.0, 0.3]), (flexible_chain, [2.0, 0.1, 0.3, 0.2, -1.1, 0.0])])
+def test_multiple_shooting_fd_rates_of_states_and_costates_equal_the_exact_ones(builder, x):
+    """multiple/fd takes the state and costate rates from the trajectories of its Krylov
+    products (combined with GMRES's coefficients), multiple/exact from a sensitivity sweep. At
+    the same running, inconsistent point (nonzero state and costate residuals), with a full
+    Krylov space, both advance U, X and LMD alike, to the order of the differences."""
+    ocp = builder()
+    x = np.array(x, float)
+    c0 = _ctrl(ocp, "multiple", "fd", N=8)
+    c0.init(0.0, x)
+    for k in range(20):  # a running controller: nonzero rate, residuals of the state/costate unknowns
+        c0.update(k * c0.dt, x)
+    t = 20 * c0.dt
+    state = (c0.U.copy(), c0.dU.copy(), c0.X.copy(), c0.LMD.copy())
+    assert c0.stats.residual > 1e-6
+    out = {}
+    for der in ("fd", "exact"):
+        c = _ctrl(ocp, "multiple", der, N=8, kmax=8 * ocp.nuc)
+        c.init(0.0, x)
+        c.U, c.dU, c.X, c.LMD = state
+        c.update(t, x)
+        out[der] = [(c.X - state[2]) / c.dt, (c.LMD - state[3]) / c.dt, c.dU.copy()]
+    for a, b in zip(out["fd"], out["exact"]):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max())
+
+
 def test_fd_update_is_the_newton_step_of_the_difference_continuation_at_the_warm_start():
     """single/fd with a full Krylov space: the new rate solves the forward-difference
     continuation (F(U + h dU', x1, t1) - F(U, x, t)) / h = -zeta F linearised at the warm start

@@ -42,7 +42,7 @@ from .cgmres import (all_finite, dummy_curvature, horizon_length, horizon_rate, 
 from .linear import carve, sweep
 from .problem import NUC, NX, f, phix
 from .shooting import f_keep, hxhu_kept
-from .views import row, seg
+from .views import cube, plane, row, seg
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -88,9 +88,10 @@ def G(U, x0, t, T, p, RX, RL, c, X, LMD, K, fbuf, out):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, X, LMD, K, V, Hm, vecs, small, fbuf, tol, out):
+def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, XK, LK, K, V, Hm, vecs, small, fbuf, tol, out):
     """``out += delta`` with delta from GMRES(kmax) on ``A delta = r``,
-    ``A v = (G(U + h v, x1, t1) - Gbase) / h``. Returns the Krylov vectors used."""
+    ``A v = (G(U + h v, x1, t1) - Gbase) / h``. The trajectories of the ``k``-th product are
+    kept in ``XK[k]``, ``LK[k]``. Returns the Krylov vectors used."""
     n = U.shape[0]
     kmax = V.shape[0] - 1
     Utmp = vecs[3]
@@ -104,7 +105,7 @@ def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, X, LMD, K, V, Hm, vecs, s
     for k in range(kmax):
         for i in range(n):
             Utmp[i] = U[i] + h * V[k, i]
-        G(Utmp, x1, t1, T1, p, RX, RL, c, X, LMD, K, fbuf, w)
+        G(Utmp, x1, t1, T1, p, RX, RL, c, plane(XK, k), plane(LK, k), K, fbuf, w)
         for i in range(n):
             w[i] = (w[i] - Gbase[i]) * inv_h
         m = k + 1
@@ -112,6 +113,12 @@ def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, X, LMD, K, V, Hm, vecs, s
             break
     gmres_combine(V, Hm, g, m, small[3], out)
     return m
+
+
+def trajectory_store_size(N, kmax):
+    """Entries that :func:`update_fd` keeps after the linear-sweep workspace: the state and
+    costate trajectories of each of the ``kmax`` Krylov products, ``2 kmax (N+1) NX``."""
+    return 2 * kmax * (N + 1) * NX
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
@@ -150,6 +157,22 @@ def _advance(U, dU, X, LMD, ws, D, dt):
     return math.sqrt(res2)
 
 
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _rate(out, base, W, o, m, y, cur, inv_h):
+    """``out = (base + sum_k y_k (trial_k - base) - cur) / h``, with the trials ``k < m`` stored
+    one after the other from entry ``o`` of ``W`` (flat vectors of ``base``'s length)."""
+    nt = base.shape[0]
+    for q in range(nt):
+        out[q] = base[q]
+    for k in range(m):
+        yk = y[k]
+        trial = seg(W, o + k * nt, nt)
+        for q in range(nt):
+            out[q] += yk * (trial[q] - base[q])
+    for q in range(nt):
+        out[q] = (out[q] - cur[q]) * inv_h
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K):
     """Advance the unknowns ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt`` in place, by finite
@@ -157,9 +180,14 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
 
     With ``x1 = x + h x'``, ``t1 = t + h`` and the warm start ``Uw = U + h dU``, GMRES solves
     ``A z = -zeta RU - (G(Uw) - RU) / h`` with ``A v = (G(Uw + h v) - G(Uw)) / h`` (all at
-    ``(x1, t1)``), ``dU' = dU + z``; the state and costate rates are ``(X' - X) / h`` of one more
-    ``G`` at ``U + h dU'``: ``kmax + 3`` evaluations of ``G`` and one of the residuals per
-    update. ``Xs``, ``Ls``, ``D`` are scratch (trial trajectories, rates).
+    ``(x1, t1)``), ``dU' = dU + z``. The state and costate rates follow from the trajectories
+    that the same evaluations of ``G`` produced: with ``z = sum_k y_k v_k`` the trajectory at
+    ``U + h dU' = Uw + h z`` is, to the order of the differences, ``X(Uw) + sum_k y_k (X(Uw + h
+    v_k) - X(Uw))``, and the rate is its difference from ``X`` over ``h`` (likewise ``LMD``).
+    That is ``kmax + 1`` evaluations of ``G`` and one of the residuals per update, the
+    ``kmax + 2`` passes of single shooting. ``Xs``, ``Ls``, ``D`` are scratch (the trajectories
+    of ``G(Uw)``, the rates); the products' trajectories are kept after the linear-sweep
+    workspace in ``W`` (:func:`trajectory_store_size`).
 
     Returns ``(sqrt(||RU||^2 + ||RX||^2 + ||RL_1..N||^2), Krylov vectors used, max |U(t + dt)|,
     max |lmd(t)|, min d2H/dv^2 at t, fraction of stages at a maximum in a dummy)``; a non-finite
@@ -170,7 +198,10 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
     h, zeta, dt = cfg[2], cfg[3], cfg[4]
     N = U.shape[0] // NUC
     n = N * NUC
-    ws, _ = carve(W, N)
+    kmax = V.shape[0] - 1
+    ws, o = carve(W, N)
+    XK = cube(W, o, kmax, N + 1, NX)
+    LK = cube(W, o + kmax * (N + 1) * NX, kmax, N + 1, NX)
     RX, RL = ws[3], ws[4]
     RUf = ws[2].reshape(n)
     dx0, x1, fbuf = xs[0], xs[1], xs[2]
@@ -187,15 +218,11 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
     inv_h = 1.0 / h
     for i in range(n):
         r[i] = -zeta * RUf[i] - (Gw[i] - RUf[i]) * inv_h
-    m = krylov_G(Uw, x1, t1, T1, Gw, r, h, p, RX, RL, c, Xs, Ls, K, V, Hm, vecs, small, fbuf, cfg[5], dU)
-    # the state and costate rates along the solved dU
-    for i in range(n):
-        Uw[i] = U[i] + h * dU[i]
-    G(Uw, x1, t1, T1, p, RX, RL, c, Xs, Ls, K, fbuf, vecs[4])
-    for i in range(N + 1):
-        for j in range(NX):
-            D[0, i, j] = (Xs[i, j] - X[i, j]) * inv_h
-            D[1, i, j] = (Ls[i, j] - LMD[i, j]) * inv_h
+    m = krylov_G(Uw, x1, t1, T1, Gw, r, h, p, RX, RL, c, XK, LK, K, V, Hm, vecs, small, fbuf, cfg[5], dU)
+    # the state and costate rates along the solved dU, from the products' trajectories
+    nt = (N + 1) * NX
+    _rate(plane(D, 0).reshape(nt), Xs.reshape(nt), W, o, m, small[3], X.reshape(nt), inv_h)
+    _rate(plane(D, 1).reshape(nt), Ls.reshape(nt), W, o + kmax * nt, m, small[3], LMD.reshape(nt), inv_h)
     res = _advance(U, dU, X, LMD, ws, D, dt)
     return res, m, max_abs(U), lmax, cmin, cfrac
 
