@@ -123,7 +123,7 @@ class CGMRES(NMPCController):
         # scratch array of the compiled update live in one flat buffer: a call from Python then
         # unboxes three arguments, (t, x, S), and no array it counts references on
         nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
-        if self._multiple and self.settings.derivatives == "fd":  # the Krylov products' trajectories
+        if self._multiple:  # the Krylov products' trajectories (fd) or state/costate derivatives (exact)
             nw += self.problem.core("multiple").trajectory_store_size(N, kmax)
         cfg = np.array(self._cfg, dtype=float)
         p = self._pv
@@ -139,7 +139,7 @@ class CGMRES(NMPCController):
         self._u0 = self._Uv[: self.nu]  # u_0 of U: what update returns (a copy of it)
         if self._variant == "linear":
             used = self._linear.carve(self._W, N)[1]
-            if self._multiple and self.settings.derivatives == "fd":
+            if self._multiple:
                 used += self.problem.core("multiple").trajectory_store_size(N, kmax)
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
                 raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")

@@ -18,7 +18,7 @@ from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 from .linear import carve, sweep_single_exact
 from .problem import NUC, NV, NX, f, hvv
 from .shooting import NK, F, F_store
-from .views import cube, mat, row, seg
+from .views import cube, mat, plane, row, seg
 
 
 @njit(cache=True)
@@ -282,10 +282,12 @@ def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, tol):
+def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, tol, XK, LK, keep):
     """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
-    single-shooting sweep without forcing (:func:`linear.sweep_single_exact`). Returns the
-    Krylov vectors used."""
+    single-shooting sweep without forcing (:func:`linear.sweep_single_exact`). With ``keep`` the
+    state and costate derivatives of the ``k``-th product are kept in ``XK[k]``, ``LK[k]``
+    (multiple shooting's rates), else they are scratch in ``D``. Returns the Krylov vectors
+    used."""
     kmax = V.shape[0] - 1
     w = vecs[4]
     beta = gmres_start(r, V, small[2])
@@ -293,7 +295,10 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U
         return 0
     m = 0
     for k in range(kmax):
-        sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], w)
+        if keep:
+            sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, plane(XK, k), plane(LK, k), w)
+        else:
+            sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], w)
         m = k + 1
         if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
             break
@@ -334,7 +339,7 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
+    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5], D, D, False)
     res2 = 0.0
     for i in range(n):
         res2 += RU[i] * RU[i]

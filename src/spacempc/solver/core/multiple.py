@@ -116,8 +116,9 @@ def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, XK, LK, K, V, Hm, vecs, s
 
 
 def trajectory_store_size(N, kmax):
-    """Entries that :func:`update_fd` keeps after the linear-sweep workspace: the state and
-    costate trajectories of each of the ``kmax`` Krylov products, ``2 kmax (N+1) NX``."""
+    """Entries that :func:`update_fd` and :func:`update_exact` keep after the linear-sweep
+    workspace: for each of the ``kmax`` Krylov products its state and costate trajectories
+    (``fd``) or derivatives (``exact``), ``2 kmax (N+1) NX``."""
     return 2 * kmax * (N + 1) * NX
 
 
@@ -227,29 +228,52 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
     return res, m, max_abs(U), lmax, cmin, cfrac
 
 
+@njit(cache=True, fastmath=FASTMATH, inline="always")
+def _add_products(out, W, o, m, y):
+    """``out += sum_k y_k trial_k`` over the trials ``k < m`` stored one after the other from
+    entry ``o`` of ``W`` (flat vectors of ``out``'s length)."""
+    nt = out.shape[0]
+    for k in range(m):
+        yk = y[k]
+        trial = seg(W, o + k * nt, nt)
+        for q in range(nt):
+            out[q] += yk * trial[q]
+
+
 @njit(cache=True, fastmath=FASTMATH)
 def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
     """:func:`update_fd` with the linear system from the exact sensitivity sweeps: the forcing
-    and the rates from :func:`linear.sweep` with the residual terms, the products from single
-    shooting's sweeps (a product has no forcing, hence no residual terms). Same returns."""
+    from :func:`linear.sweep` with the residual terms, the products from single shooting's
+    sweeps (a product has no forcing, hence no residual terms). The sweep is affine in its
+    direction, so the state and costate rates along the solved ``dU' = dU + sum_k y_k v_k`` are
+    the forcing sweep's (along ``dU``) plus ``sum_k y_k`` times the products', kept in the
+    workspace after the linear-sweep part (:func:`trajectory_store_size`): ``kmax + 1`` sweeps
+    per update. Same returns."""
     if not all_finite(x):
         return math.nan, -1, math.nan, math.nan, math.nan, math.nan
     zeta, dt = cfg[3], cfg[4]
     N = U.shape[0] // NUC
     n = N * NUC
-    ws, _ = carve(W, N)
+    kmax = V.shape[0] - 1
+    ws, o = carve(W, N)
+    nt = (N + 1) * NX
+    XK = cube(W, o, kmax, N + 1, NX)
+    LK = cube(W, o + kmax * nt, kmax, N + 1, NX)
     dx0, zero = xs[0], xs[1]
     T, lmax, cmin, cfrac = _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0)
     Tdot = horizon_rate(t, cfg[0], cfg[1])
     for j in range(NX):
         zero[j] = 0.0
     r = vecs[0]
+    # the forcing, and the rates along the warm start dU (into D)
     sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5])
-    # the state and costate rates along the solved dU (into D)
-    sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], vecs[4])
+    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5], XK, LK,
+                            True)
+    # the state and costate rates along the solved dU
+    _add_products(plane(D, 0).reshape(nt), W, o, m, small[3])
+    _add_products(plane(D, 1).reshape(nt), W, o + kmax * nt, m, small[3])
     res = _advance(U, dU, X, LMD, ws, D, dt)
     return res, m, max_abs(U), lmax, cmin, cfrac
 
