@@ -110,7 +110,7 @@ def test_planar_system_bad_input():
 def test_planar_system_structure_and_parameters():
     s = PlanarSystem("st", orbit=True, mean_motion_rad_s=1.13e-3)
     base = s.free_body("base", 100.0, 10.0)
-    l1 = s.link("l1", base, (0.5, 0.0), 1.0, 4.0, motor_max_Nm=5.0, stiffness_Nm_per_rad=2.0)
+    s.link("l1", base, (0.5, 0.0), 1.0, 4.0, motor_max_Nm=5.0, stiffness_Nm_per_rad=2.0)
     s.reaction_wheel(base, 0.2, inertia_kgm2=0.05)
     s.thruster(base, (-0.5, 0.0), math.pi / 2, 10.0)
     m = s.build()

@@ -140,10 +140,10 @@ class ModelSpec:
         sizes = {"mass_scale": len(self.body_names), "inertia_scale": len(self.body_names),
                  "stiffness_scale": self.n_links,
                  "damping_scale": self.n_links}
-        for key, names in self.fault_params.items():
-            if key in sizes and len(names) != sizes[key]:
-                raise ValueError(f"ModelSpec {self.name!r}: fault_params[{key!r}]: expected "
-                                 f"{sizes[key]} parameter names, got {len(names)}")
+        for group, names in self.fault_params.items():
+            if group in sizes and len(names) != sizes[group]:
+                raise ValueError(f"ModelSpec {self.name!r}: fault_params[{group!r}]: expected "
+                                 f"{sizes[group]} parameter names, got {len(names)}")
 
     # -- sizes ----------------------------------------------------------------------------------
     @property

@@ -42,7 +42,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import sympy as sp
 
 from ..ocp import OCP
@@ -555,7 +554,6 @@ class PlanarSystem:
         q = list(ocp.states(qn, units=qunits))
         qd = list(ocp.states([f"{n}_d" for n in qn], units=[f"{u}/s" for u in qunits]))
         qs = dict(zip(qn, q))
-        qds = dict(zip(q, qd))
         us = list(ocp.inputs([a.name for a in self.actuators],
                              units=["N" if a.kind == "thruster" else "N*m" for a in self.actuators]))
         if torque_bounds == "barrier" and any(a.kind != "thruster" for a in self.actuators):
