@@ -101,3 +101,71 @@ def test_vectorised_dot_gives_the_bits_of_the_scalar_partial_sums():
             assert vector(a, b) == scalar(a, b)
     a = np.arange(20.0)
     assert vector(a, a) == float(a @ a)  # exact in floating point: small integers
+
+
+def test_fused_gram_schmidt_gives_the_bits_of_subtract_then_dot():
+    """arnoldi_givens fuses each subtraction of modified Gram-Schmidt with the next dot product
+    (or the norm) in one vectorised pass; the Hessenberg column, the rotations, the new basis
+    vector and the orthogonalised w equal those of the plain loops, one after the other, bit
+    for bit (lengths with and without a vector part and a tail)."""
+    import math
+    import sys
+
+    from numba import njit
+
+    from spacempc._jit import FASTMATH
+    from spacempc.solver.core.views import row
+
+    g = sys.modules["spacempc.solver.gmres"]
+    dot = g._dot
+
+    @njit(fastmath=FASTMATH)
+    def plain(V, Hm, cs, sn, gg, k, w, tol):
+        n = w.shape[0]
+        for j in range(k + 1):
+            s = dot(w, row(V, j))
+            Hm[j, k] = s
+            for i in range(n):
+                w[i] -= s * V[j, i]
+        wn = math.sqrt(dot(w, w))
+        Hm[k + 1, k] = wn
+        breakdown = wn <= tol
+        if not breakdown:
+            inv = 1.0 / wn
+            for i in range(n):
+                V[k + 1, i] = w[i] * inv
+        for j in range(k):
+            a = Hm[j, k]
+            b = Hm[j + 1, k]
+            Hm[j, k] = cs[j] * a + sn[j] * b
+            Hm[j + 1, k] = -sn[j] * a + cs[j] * b
+        a = Hm[k, k]
+        b = Hm[k + 1, k]
+        r = math.hypot(a, b)
+        if r == 0.0:
+            cs[k] = 1.0
+            sn[k] = 0.0
+        else:
+            cs[k] = a / r
+            sn[k] = b / r
+        Hm[k, k] = r
+        Hm[k + 1, k] = 0.0
+        gg[k + 1] = -sn[k] * gg[k]
+        gg[k] = cs[k] * gg[k]
+        return breakdown
+
+    kmax = 5
+    for n in list(range(1, 41)) + [150, 301, 1000]:
+        outs = []
+        for arnoldi in (g.arnoldi_givens, plain):
+            rng = np.random.default_rng(n)
+            V, Hm, small = np.zeros((kmax + 1, n)), np.zeros((kmax + 1, kmax)), np.zeros((4, kmax + 1))
+            g.gmres_start(rng.normal(size=n), V, small[2])
+            ws = []
+            for k in range(kmax):
+                w = rng.normal(size=n) * 10.0 ** rng.uniform(-3, 3) + 0.5 * V[k]
+                arnoldi(V, Hm, small[0], small[1], small[2], k, w, 0.0)
+                ws.append(w)
+            outs.append((V, Hm, small, np.array(ws)))
+        for a, b in zip(*outs):
+            np.testing.assert_array_equal(a, b)

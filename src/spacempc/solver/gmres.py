@@ -1,5 +1,9 @@
 """Matrix-free GMRES(kmax) with modified Gram–Schmidt and Givens rotations.
 
+The vector work is vectorised by hand (:func:`_partial_sums8`, :func:`_axpy_partial_sums8`):
+dot products keep eight partial sums, four lanes at a time, and each subtraction of
+Gram–Schmidt is fused with the next dot product in one pass, with the bits of the plain loops.
+
 The building blocks are compiled (numba, cached by :func:`spacempc._jit.njit_cached`) and
 problem independent: the continuation update (:mod:`spacempc.solver.core.cgmres`) drives them
 with its finite-difference operator, and :func:`gmres` drives them with any Python or dense
@@ -29,6 +33,43 @@ from .core.views import row
 __all__ = ["gmres", "gmres_start", "arnoldi_givens", "gmres_combine"]
 
 
+def _check_vectors(name, *vs):
+    for v in vs:
+        if not (isinstance(v, types.Array) and v.dtype == types.float64 and v.ndim == 1 and v.layout == "C"):
+            raise TypingError(f"{name}: expected C-contiguous float64 vectors, got {', '.join(map(str, vs))}")
+
+
+def _lanes8(context, builder, m, step):
+    """Emit ``for i in range(0, m, 8)`` with two ``<4 x double>`` accumulators (lanes 0-3 and
+    4-7 of the eight partial sums); ``step(j, acc)`` emits the work on entries ``j .. j + 3``
+    and returns the new accumulator. Returns the eight sums as scalars."""
+    v4 = ir.VectorType(ir.DoubleType(), 4)
+    intp = context.get_value_type(types.intp)
+    acc = [cgutils.alloca_once_value(builder, ir.Constant(v4, [0.0] * 4)) for _ in range(2)]
+    with cgutils.for_range_slice(builder, ir.Constant(intp, 0), m, ir.Constant(intp, 8), intp=intp) as (i, _):
+        for h in range(2):
+            j = builder.add(i, ir.Constant(intp, 4 * h))
+            builder.store(step(j, builder.load(acc[h])), acc[h])
+    i32 = ir.IntType(32)
+    return [builder.extract_element(builder.load(acc[h]), ir.Constant(i32, k)) for h in range(2) for k in range(4)]
+
+
+def _vector_ops(builder):
+    """``(load(A, j), store(value, A, j), fma, <4 x double>)``: entries ``j .. j + 3`` of an
+    array's data, and ``llvm.fmuladd`` on four lanes."""
+    v4 = ir.VectorType(ir.DoubleType(), 4)
+    pv4 = v4.as_pointer()
+    fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v4, [v4, v4, v4]), "llvm.fmuladd.v4f64")
+
+    def load(A, j):
+        return builder.load(builder.bitcast(builder.gep(A.data, [j]), pv4), align=8)
+
+    def store(value, A, j):
+        builder.store(value, builder.bitcast(builder.gep(A.data, [j]), pv4), align=8)
+
+    return load, store, fma, v4
+
+
 @intrinsic
 def _partial_sums8(typingctx, a, b, m):
     """The eight partial sums ``s_l = sum a[i + l] b[i + l]`` over ``i = 0, 8, ..., m - 8`` of
@@ -41,30 +82,59 @@ def _partial_sums8(typingctx, a, b, m):
     ``llvm.fmuladd`` that a scalar ``s += a * b`` is under ``contract`` fast-math. Every lane
     sees the same operations in the same order as the scalar code, so the bits are the same
     (``tests/test_gmres.py`` compares them)."""
-    for v in (a, b):
-        if not (isinstance(v, types.Array) and v.dtype == types.float64 and v.ndim == 1 and v.layout == "C"):
-            raise TypingError(f"_partial_sums8: expected C-contiguous float64 vectors, got {a} and {b}")
+    _check_vectors("_partial_sums8", a, b)
     sig = types.UniTuple(types.float64, 8)(a, b, types.intp)
 
     def codegen(context, builder, sig, args):
         A = make_array(sig.args[0])(context, builder, value=args[0])
         B = make_array(sig.args[1])(context, builder, value=args[1])
-        v4 = ir.VectorType(ir.DoubleType(), 4)
-        pv4 = v4.as_pointer()
-        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(v4, [v4, v4, v4]), "llvm.fmuladd.v4f64")
-        intp = context.get_value_type(types.intp)
-        acc = [cgutils.alloca_once_value(builder, ir.Constant(v4, [0.0] * 4)) for _ in range(2)]
-        with cgutils.for_range_slice(builder, ir.Constant(intp, 0), args[2], ir.Constant(intp, 8), intp=intp) as (i, _):
-            for h in range(2):
-                j = builder.add(i, ir.Constant(intp, 4 * h))
-                x = builder.load(builder.bitcast(builder.gep(A.data, [j]), pv4), align=8)
-                y = builder.load(builder.bitcast(builder.gep(B.data, [j]), pv4), align=8)
-                builder.store(builder.call(fma, [x, y, builder.load(acc[h])]), acc[h])
-        i32 = ir.IntType(32)
-        sums = [builder.extract_element(builder.load(acc[h]), ir.Constant(i32, k)) for h in range(2) for k in range(4)]
+        load, _, fma, _ = _vector_ops(builder)
+        sums = _lanes8(context, builder, args[2], lambda j, acc: builder.call(fma, [load(A, j), load(B, j), acc]))
         return context.make_tuple(builder, sig.return_type, sums)
 
     return sig, codegen
+
+
+def _axpy_sums_codegen(self_dot):
+    def codegen(context, builder, sig, args):
+        s = args[0]
+        V = make_array(sig.args[1])(context, builder, value=args[1])
+        W = make_array(sig.args[2])(context, builder, value=args[2])
+        B = None if self_dot else make_array(sig.args[3])(context, builder, value=args[3])
+        load, store, fma, v4 = _vector_ops(builder)
+        # -s in every lane
+        ms = builder.fneg(s)
+        msv = ir.Constant(v4, ir.Undefined)
+        for k in range(4):
+            msv = builder.insert_element(msv, ms, ir.Constant(ir.IntType(32), k))
+
+        def step(j, acc):
+            wn = builder.call(fma, [msv, load(V, j), load(W, j)])  # w - s v, one rounding
+            store(wn, W, j)
+            return builder.call(fma, [wn, wn if self_dot else load(B, j), acc])
+
+        sums = _lanes8(context, builder, args[-1], step)
+        return context.make_tuple(builder, sig.return_type, sums)
+
+    return codegen
+
+
+@intrinsic
+def _axpy_partial_sums8(typingctx, s, v, w, b, m):
+    """``w[:m] -= s v[:m]`` and, in the same pass, :func:`_partial_sums8` of the updated ``w``
+    and ``b``: one step of modified Gram-Schmidt fused with the next one's dot product. Each
+    entry of ``w`` gets the fused multiply-add of the plain loop ``w[i] -= s * v[i]`` (under
+    ``contract``), and each partial sum the same chain as :func:`_partial_sums8` on the updated
+    ``w``, so the bits are those of the two loops one after the other."""
+    _check_vectors("_axpy_partial_sums8", v, w, b)
+    return types.UniTuple(types.float64, 8)(types.float64, v, w, b, types.intp), _axpy_sums_codegen(False)
+
+
+@intrinsic
+def _axpy_norm_sums8(typingctx, s, v, w, m):
+    """:func:`_axpy_partial_sums8` with ``b`` the updated ``w`` itself (the squared norm)."""
+    _check_vectors("_axpy_norm_sums8", v, w)
+    return types.UniTuple(types.float64, 8)(types.float64, v, w, types.intp), _axpy_sums_codegen(True)
 
 
 @njit_cached(inline="always")
@@ -108,12 +178,25 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     ``|g[k+1]|`` is the residual norm of the least-squares solution with ``k+1`` vectors.
     """
     n = w.shape[0]
+    m8 = n - n % 8
+    # modified Gram-Schmidt, each subtraction fused with the next dot product (or the norm)
+    s = _dot(w, row(V, 0))
     for j in range(k + 1):
-        s = _dot(w, row(V, j))
         Hm[j, k] = s
-        for i in range(n):
-            w[i] -= s * V[j, i]
-    wn = math.sqrt(_dot(w, w))
+        Vj = row(V, j)
+        if j < k:
+            Vn = row(V, j + 1)
+            s0, s1, s2, s3, s4, s5, s6, s7 = _axpy_partial_sums8(s, Vj, w, Vn, m8)
+            for i in range(m8, n):
+                w[i] -= s * Vj[i]
+                s0 += w[i] * Vn[i]
+        else:
+            s0, s1, s2, s3, s4, s5, s6, s7 = _axpy_norm_sums8(s, Vj, w, m8)
+            for i in range(m8, n):
+                w[i] -= s * Vj[i]
+                s0 += w[i] * w[i]
+        s = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
+    wn = math.sqrt(s)
     Hm[k + 1, k] = wn
     breakdown = wn <= breakdown_tol
     if not breakdown:
