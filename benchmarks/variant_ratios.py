@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 import spacempc as smp
-from spacempc import scenario as sc
+from profile_update import _build  # the controller at a closed-loop state (300 samples)
 
 VARIANTS = ["single/fd", "single/exact", "multiple/fd", "multiple/exact"]
 
@@ -42,21 +42,6 @@ def _run(step, n, t, x, S0, S):
 def _copy_only(n, S0, S):
     for _ in range(n):
         S[:] = S0
-
-
-def _build(name: str, variant: str, N: int, warm: int = 300):
-    shoot, der = variant.split("/")
-    s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal",
-                       f"solver.N={N}"])
-    ocp = sc.build_ocp(s)
-    ctrl = smp.CGMRES(ocp, sc.build_horizon(s), sc.build_settings(s))
-    plant = smp.RK4Plant(ocp)
-    x = np.array(s.task.x0, dtype=float)
-    ctrl.init(0.0, x)
-    for k in range(warm):
-        u = ctrl.update(k * ctrl.dt, x)
-        x = plant.step(k * ctrl.dt, x, u[None, :], ctrl.dt)
-    return ctrl, x, warm * ctrl.dt
 
 
 def ratios(name: str, variants: list[str], N: int, reps: int, rounds: int):
