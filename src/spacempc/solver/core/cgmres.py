@@ -15,7 +15,7 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
-from .linear import carve, sweep_single_exact
+from .linear import carve, sweep_product, sweep_single_exact
 from .problem import NUC, NV, NX, f, hvv
 from .shooting import NK, F, F_store
 from .views import cube, mat, plane, row, seg
@@ -282,9 +282,9 @@ def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, tol, XK, LK, keep):
+def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, tol, XK, LK, keep):
     """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
-    single-shooting sweep without forcing (:func:`linear.sweep_single_exact`). With ``keep`` the
+    single-shooting sweep without forcing (:func:`linear.sweep_product`). With ``keep`` the
     state and costate derivatives of the ``k``-th product are kept in ``XK[k]``, ``LK[k]``
     (multiple shooting's rates), else they are scratch in ``D``. Returns the Krylov vectors
     used."""
@@ -296,9 +296,9 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U
     m = 0
     for k in range(kmax):
         if keep:
-            sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, plane(XK, k), plane(LK, k), w)
+            sweep_product(V[k], T, t, U, X, LMD, p, ws, plane(XK, k), plane(LK, k), w)
         else:
-            sweep_single_exact(V[k], zero, 0.0, Tdot, T, 0.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], w)
+            sweep_product(V[k], T, t, U, X, LMD, p, ws, D[0], D[1], w)
         m = k + 1
         if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
             break
@@ -329,17 +329,15 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     F_store(U, x, t, T, p, X, LMD, K, ws[0], ws[1], RU)
     lmax = max_abs(LMD)
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
-    dx0, zero = xs[0], xs[1]
+    dx0 = xs[0]
     f(t, x, U[0:NUC], p, dx0)
-    for j in range(NX):
-        zero[j] = 0.0
     du, r = vecs[3], vecs[1]
     for i in range(n):
         du[i] = dU[i]
     sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5], D, D, False)
+    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, cfg[5], D, D, False)
     res2 = 0.0
     for i in range(n):
         res2 += RU[i] * RU[i]

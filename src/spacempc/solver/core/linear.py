@@ -117,3 +117,29 @@ def sweep_single_exact(dz, dx0, s, Tdot, T, cu, zeta, t, U, X, LMD, p, ws, dX, d
                 out[i * NUC + k] += cz * RU[i, k]
         for j in range(NX):
             dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def sweep_product(dz, T, t, U, X, LMD, p, ws, dX, dL, out):
+    """:func:`sweep_single_exact` along ``(dz, dx0 = 0, s = 0)`` with ``cu = 0``: a product of
+    GMRES, in single and multiple shooting. With no time direction and no forcing, the terms in
+    ``ddtau``, ``tdot`` and ``RU`` are zero and are left out, so a product reads only the
+    stages' kernel inputs. The values are those of :func:`sweep_single_exact` up to rounding: the
+    compiler may fuse the remaining multiply-adds differently (last-bit differences; every
+    compile of this function still gives the same bits)."""
+    N = ws[0].shape[0]
+    tx = ws[6]
+    tx1, tx2 = tx[0], tx[1]
+    dtau = T / N
+    for j in range(NX):
+        dX[0, j] = 0.0
+    for i in range(N):
+        f_dir(t + i * dtau, row(X, i), seg(U, i * NUC, NUC), p, 0.0, row(dX, i), seg(dz, i * NUC, NUC), tx1)
+        for j in range(NX):
+            dX[i + 1, j] = dX[i, j] + dtau * tx1[j]
+    phix_dir(t + T, row(X, N), p, 0.0, row(dX, N), row(dL, N))
+    for i in range(N - 1, -1, -1):
+        hxhu_dir(t + i * dtau, row(X, i), seg(U, i * NUC, NUC), row(LMD, i + 1), p, 0.0, row(dX, i),
+                 seg(dz, i * NUC, NUC), row(dL, i + 1), tx2, seg(out, i * NUC, NUC))
+        for j in range(NX):
+            dL[i, j] = dL[i + 1, j] + dtau * tx2[j]

@@ -259,18 +259,15 @@ def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
     nt = (N + 1) * NX
     XK = cube(W, o, kmax, N + 1, NX)
     LK = cube(W, o + kmax * nt, kmax, N + 1, NX)
-    dx0, zero = xs[0], xs[1]
+    dx0 = xs[0]
     T, lmax, cmin, cfrac = _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0)
     Tdot = horizon_rate(t, cfg[0], cfg[1])
-    for j in range(NX):
-        zero[j] = 0.0
     r = vecs[0]
     # the forcing, and the rates along the warm start dU (into D)
     sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, zero, Tdot, T, zeta, t, U, X, LMD, p, D, cfg[5], XK, LK,
-                            True)
+    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, cfg[5], XK, LK, True)
     # the state and costate rates along the solved dU
     _add_products(plane(D, 0).reshape(nt), W, o, m, small[3])
     _add_products(plane(D, 1).reshape(nt), W, o + kmax * nt, m, small[3])
