@@ -41,6 +41,37 @@ def scratch_views(N: int, kmax: int, nw: int, nx: int, nuc: int, nkeep: int, npa
     return S, views
 
 
+class _InBuffer:
+    """A public array of :class:`CGMRES` that is a view of its flat buffer: reading gives the
+    view, assigning copies into it (the shape checked), so the next update reads the new values.
+    Before the buffer exists (the base constructor's ``p``) the value is kept as a copy, which
+    ``_allocate`` moves into the buffer. The view is the attribute ``_<name>v``."""
+
+    def __init__(self, doc: str):
+        self.__doc__ = doc + " A view of the controller's buffer; assigning copies into it."
+
+    def __set_name__(self, owner, name):
+        self.name, self.attr = name, f"_{name}v"
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        try:
+            return obj.__dict__[self.attr]
+        except KeyError:
+            raise AttributeError(self.name) from None
+
+    def __set__(self, obj, value):
+        view = obj.__dict__.get(self.attr)
+        if view is None:
+            obj.__dict__[self.attr] = np.array(value, dtype=float)
+            return
+        value = np.asarray(value, dtype=float)
+        if value.shape != view.shape:
+            raise ValueError(f"{self.name}: expected shape {view.shape}, got {value.shape}")
+        view[...] = value
+
+
 class CGMRES(NMPCController):
     """Continuation/GMRES NMPC (Ohtsuka 2004), single or multiple shooting, FD or exact.
 
@@ -122,9 +153,9 @@ class CGMRES(NMPCController):
         # the solution, its rate, the parameters, the unknowns of multiple shooting and every
         # scratch array of the compiled update live in one flat buffer: a call from Python then
         # unboxes three arguments, (t, x, S), and no array it counts references on
-        nw = self._linear.workspace_size(N) if self._variant == "linear" else 0
-        if self._multiple:  # the Krylov products' trajectories (fd) or state/costate derivatives (exact)
-            nw += self.problem.core("multiple").trajectory_store_size(N, kmax)
+        # multiple shooting keeps its Krylov products' trajectories (fd) or derivatives (exact)
+        store = self.problem.core("multiple").trajectory_store_size(N, kmax) if self._multiple else 0
+        nw = self._linear.workspace_size(N) + store if self._variant == "linear" else 0
         cfg = np.array(self._cfg, dtype=float)
         p = self._pv
         self._S, views = scratch_views(N, kmax, nw, self.nx, self.nuc, self._nkeep, p.size)
@@ -138,70 +169,18 @@ class CGMRES(NMPCController):
             self._dUv[:] = dU
         self._u0 = self._Uv[: self.nu]  # u_0 of U: what update returns (a copy of it)
         if self._variant == "linear":
-            used = self._linear.carve(self._W, N)[1]
-            if self._multiple:
-                used += self.problem.core("multiple").trajectory_store_size(N, kmax)
+            used = self._linear.carve(self._W, N)[1] + store
             if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
                 raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")
 
     # ------------------------------------------------------------------ the buffer's public views
-    def _assign(self, name: str, view: np.ndarray, value) -> None:
-        value = np.asarray(value, dtype=float)
-        if value.shape != view.shape:
-            raise ValueError(f"{name}: expected shape {view.shape}, got {value.shape}")
-        view[...] = value
-
-    @property
-    def U(self) -> np.ndarray:
-        """The solution, ``(N * nuc,)``: stages ``(u, v, mu)`` one after the other (a view of
-        the controller's buffer; assigning copies into it)."""
-        return self._Uv
-
-    @U.setter
-    def U(self, value) -> None:
-        self._assign("U", self._Uv, value)
-
-    @property
-    def dU(self) -> np.ndarray:
-        """The rate ``U'`` of the solution, ``(N * nuc,)``, 1/s (the warm start of the next
-        GMRES; a view, assigning copies into it)."""
-        return self._dUv
-
-    @dU.setter
-    def dU(self, value) -> None:
-        self._assign("dU", self._dUv, value)
-
-    @property
-    def X(self) -> np.ndarray:
-        """Multiple shooting's state unknowns ``X_0..X_N``, ``(N + 1, nx)`` (a view; unused by
-        single shooting, see :meth:`predicted_states`)."""
-        return self._Xv
-
-    @X.setter
-    def X(self, value) -> None:
-        self._assign("X", self._Xv, value)
-
-    @property
-    def LMD(self) -> np.ndarray:
-        """Multiple shooting's costate unknowns ``lmd_0..lmd_N``, ``(N + 1, nx)`` (a view)."""
-        return self._LMDv
-
-    @LMD.setter
-    def LMD(self, value) -> None:
-        self._assign("LMD", self._LMDv, value)
-
-    @property
-    def p(self) -> np.ndarray:
-        """Parameter values of the controller's model, in ``problem.ocp.param_names`` order (a
-        view of the buffer: changing an entry changes the next update; assigning copies in)."""
-        return self._pv
-
-    @p.setter
-    def p(self, value) -> None:
-        if "_pv" not in self.__dict__:  # the base constructor: _allocate moves it into the buffer
-            self._pv = np.array(value, dtype=float)
-        else:
-            self._assign("p", self._pv, value)
+    U = _InBuffer("""The solution, ``(N * nuc,)``: stages ``(u, v, mu)`` one after the other.""")
+    dU = _InBuffer("""The rate ``U'`` of the solution, ``(N * nuc,)``, 1/s (the warm start of the next GMRES).""")
+    X = _InBuffer("""Multiple shooting's state unknowns ``X_0..X_N``, ``(N + 1, nx)`` (unused by single
+    shooting, see :meth:`predicted_states`).""")
+    LMD = _InBuffer("""Multiple shooting's costate unknowns ``lmd_0..lmd_N``, ``(N + 1, nx)``.""")
+    p = _InBuffer("""Parameter values of the controller's model, in ``problem.ocp.param_names`` order
+    (changing an entry changes the next update).""")
 
     def set_grid(self, N: int | None = None, kmax: int | None = None) -> None:
         """Change the horizon grid ``N`` and/or GMRES size ``kmax`` at run time (no recompiling).

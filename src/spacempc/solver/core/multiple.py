@@ -1,6 +1,6 @@
 """Multiple shooting (Shimizu, Ohtsuka & Diehl 2009): the states ``X`` and costates ``LMD`` are
-unknowns beside ``U``, with their own residuals, and are condensed out so that GMRES runs over
-``U`` (every stage row ``(u, v, mu)``), as in single shooting.
+unknowns beside ``U``, with their own residuals, and their rates follow from the rate of ``U``,
+so that GMRES runs over ``U`` (every stage row ``(u, v, mu)``), as in single shooting.
 
 At the unknowns ``(U, X, LMD)`` the residuals are
 
@@ -24,9 +24,13 @@ so that ``(X' - X) / h`` is the state rate along ``(U' - U) / h`` after a step `
 ``x0``. A product of GMRES is a forward difference of ``G``, like single shooting's of ``F``:
 one ``f`` and one ``(H_x, H_z)`` evaluation per stage, with the stage cache of implicit dynamics.
 
-With exact derivatives (:func:`update_exact`) the same linear system comes from the sensitivity sweeps of
-:mod:`linear`: the forcing sweep and the rate sweep carry the residual terms, and the products
-are the sweeps of single shooting (a product has no forcing, so its residual terms vanish).
+With exact derivatives (:func:`update_exact`) the same linear system comes from the sensitivity
+sweeps of :mod:`linear`: the forcing sweep carries the residual terms, and the products are the
+lean sweeps of single shooting (a product has no forcing, so its residual terms vanish).
+
+In both, the state and costate rates along the solved rate of ``U`` are combined from what the
+Krylov products already computed (their trajectories, or their derivatives), kept after the
+linear-sweep workspace (:func:`trajectory_store_size`), instead of one more pass.
 """
 
 import math
