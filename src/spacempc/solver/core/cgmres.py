@@ -164,7 +164,7 @@ def keep_state(x, xl, out):
     return out
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, K, V, Hm, vecs, small, fbuf, tol, out):
     """``out += delta`` with delta from GMRES(kmax) on ``A delta = r``,
     ``A v = (F(U + h v, xs_, ts) - Fbase) / h``. Returns the Krylov vectors used."""
@@ -194,7 +194,7 @@ def krylov_solve(U, xs_, ts, Ts, Fbase, r, h, p, X, LMD, K, V, Hm, vecs, small, 
     return m
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs):
     """Advance ``U(t) -> U(t + dt)`` in place, solving ``F_U dU = -zeta F - F_x x' - F_t``
     by forward differences and GMRES warm-started at the previous ``dU``.
@@ -281,7 +281,7 @@ def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
     return norm(vecs[0])
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, tol, XK, LK, keep):
     """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
     single-shooting sweep without forcing (:func:`linear.sweep_product`). With ``keep`` the
@@ -306,7 +306,7 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, to
     return m
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K):
     """Single shooting with exact directional derivatives: the continuation linearised by
     :func:`linear.sweep_single_exact`, GMRES over every stage row ``(u, v, mu)``, warm-started

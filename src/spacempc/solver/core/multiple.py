@@ -91,7 +91,7 @@ def G(U, x0, t, T, p, RX, RL, c, X, LMD, K, fbuf, out):
             LMD[i, j] = LMD[i + 1, j] + dtau * fbuf[j] - c * RL[i, j]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def krylov_G(U, x1, t1, T1, Gbase, r, h, p, RX, RL, c, XK, LK, K, V, Hm, vecs, small, fbuf, tol, out):
     """``out += delta`` with delta from GMRES(kmax) on ``A delta = r``,
     ``A v = (G(U + h v, x1, t1) - Gbase) / h``. The trajectories of the ``k``-th product are
@@ -178,7 +178,7 @@ def _rate(out, base, W, o, m, y, cur, inv_h):
         out[q] = (out[q] - cur[q]) * inv_h
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls, K):
     """Advance the unknowns ``U``, ``X``, ``LMD`` from ``t`` to ``t + dt`` in place, by finite
     differences of :func:`G`.
@@ -244,7 +244,7 @@ def _add_products(out, W, o, m, y):
             out[q] += yk * trial[q]
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@njit(cache=True, fastmath=FASTMATH, inline="always")
 def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
     """:func:`update_fd` with the linear system from the exact sensitivity sweeps: the forcing
     from :func:`linear.sweep` with the residual terms, the products from single shooting's
