@@ -169,6 +169,7 @@ def test_scratch_buffer_layout_and_rebinding():
     store = c.problem.core("multiple").trajectory_store_size(16, 6)
     assert store == 2 * 6 * 17 * c.nx
     assert c._V.shape == (7, 16 * c.nuc) and c._W.size == c._linear.workspace_size(16) + store
+    assert c._linear.carve(c._W, 16)[1] == c._linear.workspace_size(16)  # the compiled carving's size
     assert c.U.shape == (16 * c.nuc,) and c.X.shape == (17, c.nx)
     # the compiled carving reads the same layout: fill every view with its index, read back
     views = _public_and_scratch(c)

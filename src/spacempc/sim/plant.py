@@ -203,6 +203,7 @@ class RK4Plant:
         # anything else offering f(t, x, u, p, out) runs the Python reference loop.
         core = getattr(problem, "core", None)
         self._rk4 = core("integrate").rk4 if callable(core) else None
+        self._wk = np.empty((6, self.nx))  # the compiled RK4's scratch
 
     # -- hooks ------------------------------------------------------------------------------
     def transform_input(self, t: float, profile: np.ndarray, dt: float) -> np.ndarray:
@@ -248,7 +249,7 @@ class RK4Plant:
         """
         t, x, prof, dt_seg = checked_step(self, t, x, profile, dt)
         if self._rk4 is not None:
-            return self._rk4(t, x, prof, dt_seg, self.substeps, self.p)
+            return self._rk4(t, x, prof, dt_seg, self.substeps, self.p, self._wk)
         return rk4_step(self._f, t, x, prof, dt_seg, self.substeps, self.p)
 
     def __repr__(self) -> str:

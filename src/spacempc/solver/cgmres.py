@@ -168,10 +168,8 @@ class CGMRES(NMPCController):
         if dU is not None:
             self._dUv[:] = dU
         self._u0 = self._Uv[: self.nu]  # u_0 of U: what update returns (a copy of it)
-        if self._variant == "linear":
-            used = self._linear.carve(self._W, N)[1] + store
-            if used != self._W.size:  # pragma: no cover - guards the layout of the workspace
-                raise RuntimeError(f"workspace layout mismatch: {used} != {self._W.size}")
+        # (that the compiled carve uses exactly workspace_size(N) entries is a test: calling it
+        # here compiled it, ~1 s of every first run of the exact and multiple-shooting variants)
 
     # ------------------------------------------------------------------ the buffer's public views
     U = _InBuffer("""The solution, ``(N * nuc,)``: stages ``(u, v, mu)`` one after the other.""")

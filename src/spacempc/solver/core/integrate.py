@@ -10,18 +10,19 @@ from numba import njit
 from spacempc._jit import FASTMATH
 
 from .problem import NX, f
+from .views import row
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def rk4(t, x, profile, dt_seg, substeps, p):
+def rk4_into(t, x, profile, dt_seg, substeps, p, wk):
     """State after ``profile.shape[0]`` segments of length ``dt_seg`` (s), each integrated by
-    ``substeps`` RK4 steps with the segment's input held."""
-    k1 = np.empty(NX)
-    k2 = np.empty(NX)
-    k3 = np.empty(NX)
-    k4 = np.empty(NX)
-    xt = np.empty(NX)
-    xc = x.copy()
+    ``substeps`` RK4 steps with the segment's input held, written into ``wk[5]``; ``wk`` is
+    ``(6, NX)`` scratch (the stage slopes, the trial state, the result), so nothing is
+    allocated in compiled code (numba's allocation routines cost a first run ~0.4 s of
+    compiling)."""
+    k1, k2, k3, k4, xt, xc = row(wk, 0), row(wk, 1), row(wk, 2), row(wk, 3), row(wk, 4), row(wk, 5)
+    for i in range(NX):
+        xc[i] = x[i]
     h = dt_seg / substeps
     for s in range(profile.shape[0]):
         u = profile[s]
@@ -39,4 +40,11 @@ def rk4(t, x, profile, dt_seg, substeps, p):
             f(tt + h, xt, u, p, k4)
             for i in range(NX):
                 xc[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return xc
+
+
+def rk4(t, x, profile, dt_seg, substeps, p, wk=None):
+    """:func:`rk4_into` returning a new state ``(NX,)`` (``wk``: optional ``(6, NX)`` scratch)."""
+    if wk is None:
+        wk = np.empty((6, NX))
+    rk4_into(float(t), x, profile, float(dt_seg), int(substeps), p, wk)
+    return wk[5].copy()

@@ -27,13 +27,13 @@ from .problem import NUC, NX, f_dir, hxhu_dir, phix_dir
 from .views import row, seg
 
 
-@njit(cache=True)
 def workspace_size(N):
-    """Length of the flat float workspace that :func:`carve` cuts into views."""
+    """Length of the flat float workspace that :func:`carve` cuts into views (plain Python: the
+    controller sizes its buffer with it, and a compile costs a first run ~0.1 s)."""
     return N * (4 * NX + NUC) + 5 * NX
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def carve(W, N):
     """Views ``(FI, HXI, RU, RX, RL, PX, tx)`` of the workspace (``f_i``, ``H_x,i``, ``H_z,i``,
     the residuals, ``phi_x``, three scratch state vectors) and the number of entries used
