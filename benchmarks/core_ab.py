@@ -12,7 +12,9 @@ alone and subtracted), the sides interleaved. The table gives the median µs ove
 the median of the per-round ratios this / base.
 
 Only the core is swapped: the other commit's core must fit this tree's code generator, problem
-kernels and GMRES (true for commits that changed only the core). Not a timed test: it measures.
+kernels and GMRES (true for commits that changed only the core); its ``integrate.py`` (the
+plant's RK4, which brings both sides to the closed-loop state and is not timed) is this tree's.
+Not a timed test: it measures.
 
 Run: ``python benchmarks/core_ab.py --base 813013e`` (a few minutes with compiling; add
 ``--scenarios planar_cooperative --N 50 --reps 20`` for the planar model).
@@ -99,6 +101,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=31)
     a = ap.parse_args(argv)
     base = core_sources(a.base)
+    base["integrate.py"] = cg._CORE_SOURCES["integrate.py"]  # the plant's RK4 (not timed) follows this tree's plant
     print(f"Compiled update, CPU µs (median over {a.rounds} interleaved rounds), this tree's solver core "
           f"against {a.base}'s, in one process; bits: the buffer after one update.\n")
     print(f"| scenario | N | variant | base {a.base} | this tree | this / base | same bits |")

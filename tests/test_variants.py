@@ -249,3 +249,26 @@ def test_update_keeps_its_own_copy_of_the_state(shooting, derivatives):
     b.set_grid(N=30)
     np.testing.assert_array_equal(a.X, b.X)
     np.testing.assert_array_equal(a.X[0], [1.0, 0.0])
+
+
+@pytest.mark.parametrize("builder,x", [(rigid_body, [3.0, 0.4]), (flexible_chain, [2.0, 0.1, 0.3, 0.2, -1.1, 0.0])])
+def test_multiple_fd_sync_is_the_single_shooting_rollout(builder, x):
+    """multiple/fd starts its state and costate unknowns from G with c = 0 (compiled with its
+    update) instead of F (which its update never calls): the same numbers bit for bit, at init
+    and at a running point, and no other compile of G."""
+    c = _ctrl(builder(), "multiple", "fd", N=12)
+    x = np.array(x, float)
+    c.init(0.0, x)
+    G = c.problem.core("multiple").G
+    for t in (0.0, 0.3):
+        if t > 0:
+            for k in range(30):
+                c.update(0.01 * k, x)
+            c.U[:] += 1e-3  # a point whose rollout differs from the unknowns
+        c._sync(t, x)
+        X, LMD = c.X.copy(), c.LMD.copy()
+        c.X[:], c.LMD[:] = np.nan, np.nan
+        c._core.sync_trajectories(t, x, c.U, c.X, c.LMD, c._K, c.p, c._cfg, c._xs[2], c._vecs[0])
+        np.testing.assert_array_equal(X, c.X)
+        np.testing.assert_array_equal(LMD, c.LMD)
+    assert len(G.overloads) == 1  # the update's signature: the sync compiled nothing more

@@ -206,8 +206,16 @@ class CGMRES(NMPCController):
 
     def _sync(self, t, x) -> None:
         """Multiple shooting: states and costates from the single-shooting prediction of ``U``."""
-        self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self._K, self.p, self._cfg, self._xs[2],
-                                     self._vecs[0])
+        if self.settings.derivatives != "fd":
+            self._core.sync_trajectories(float(t), x, self.U, self.X, self.LMD, self._K, self.p, self._cfg,
+                                         self._xs[2], self._vecs[0])
+            return
+        # fd: G with c = 0 is F's rollout (the residual terms vanish: the same values), and it is
+        # already compiled with the update, where F is not (~1 s of a first run)
+        T = self._core.horizon_length(float(t), self._cfg[0], self._cfg[1])
+        N, nx = self._N, self.nx
+        self.problem.core("multiple").G(self.U, x, float(t), T, self.p, np.zeros((N, nx)), np.zeros((N + 1, nx)), 0.0,
+                                        self.X, self.LMD, self._K, self._xs[2], self._vecs[0])
 
     # ------------------------------------------------------------------ solving
     def init(self, t: float, x, z0=None, solve: bool | None = None) -> None:
