@@ -226,3 +226,29 @@ def test_supervisor_reads_plain_stats_like_any_stats(residual_limit):
             or (a.status == b.status == "failed" and a.reason == b.reason)
         x = x + 0.01 * np.array([x[1], us[0].sum() / 90.0])
     assert sups[0].stats.status == ("ok" if residual_limit > 1 else "failed")
+
+
+def test_flat_view_is_the_whole_array_in_order():
+    """views.flat: a C-contiguous array of 1 to 3 dimensions as one borrowed vector (row-major
+    order, writes reach the array); other arrays are refused at compile time."""
+    from numba import njit
+    from numba.core.errors import TypingError
+
+    from spacempc.solver.core.views import flat
+
+    @njit
+    def scaled_copy(A, out):
+        v = flat(A)
+        for i in range(v.shape[0]):
+            out[i] = v[i]
+            v[i] *= 2.0
+
+    for shape in [(7,), (3, 4), (2, 3, 5)]:
+        A = np.arange(float(np.prod(shape))).reshape(shape) + 1.0
+        out = np.zeros(A.size)
+        ref = A.copy()
+        scaled_copy(A, out)
+        np.testing.assert_array_equal(out, ref.ravel())
+        np.testing.assert_array_equal(A, 2.0 * ref)
+    with pytest.raises(TypingError, match="flat: expected a C-contiguous float64"):
+        scaled_copy(np.zeros((4, 4))[:, ::2], np.zeros(8))

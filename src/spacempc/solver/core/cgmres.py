@@ -18,7 +18,7 @@ from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 from .linear import carve, sweep_product, sweep_single_exact
 from .problem import NUC, NV, NX, f, hvv
 from .shooting import NK, F, F_store
-from .views import cube, mat, plane, row, seg
+from .views import cube, flat, mat, plane, row, seg
 
 
 @njit(cache=True)
@@ -47,11 +47,11 @@ def all_finite(a):
 
 @njit(cache=True)
 def max_abs(a):
-    """``max |a|`` over a 1-D or 2-D array; ``inf`` if any entry is not finite."""
+    """``max |a|`` over a vector (:func:`views.flat` of a matrix); ``inf`` if any entry is not
+    finite."""
     m = 0.0
-    flat = a.reshape(a.size)
-    for i in range(flat.shape[0]):
-        v = abs(flat[i])
+    for i in range(a.shape[0]):
+        v = abs(a[i])
         if not math.isfinite(v):
             return math.inf
         if v > m:
@@ -234,7 +234,7 @@ def update(t, x, U, dU, p, cfg, X, LMD, K, V, Hm, vecs, small, xs):
         x1[j] = x[j] + h * dx[j]
     F(U, x, t, T, p, X, LMD, K, fbuf, F0)
     res = norm(F0)
-    lmax = max_abs(LMD)
+    lmax = max_abs(flat(LMD))
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     for i in range(n):
         Uw[i] = U[i] + h * dU[i]
@@ -322,12 +322,12 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     N = U.shape[0] // NUC
     n = N * NUC
     ws, _ = carve(W, N)
-    RU = ws[2].reshape(n)
+    RU = flat(ws[2])
     T = horizon_length(t, cfg[0], cfg[1])
     Tdot = horizon_rate(t, cfg[0], cfg[1])
     # X, LMD follow from U: no state or costate residuals
     F_store(U, x, t, T, p, X, LMD, K, ws[0], ws[1], RU)
-    lmax = max_abs(LMD)
+    lmax = max_abs(flat(LMD))
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     dx0 = xs[0]
     f(t, x, U[0:NUC], p, dx0)

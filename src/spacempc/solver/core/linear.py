@@ -24,7 +24,7 @@ from numba import njit
 from spacempc._jit import FASTMATH
 
 from .problem import NUC, NX, f_dir, hxhu_dir, phix_dir
-from .views import row, seg
+from .views import mat, row, seg
 
 
 def workspace_size(N):
@@ -37,21 +37,22 @@ def workspace_size(N):
 def carve(W, N):
     """Views ``(FI, HXI, RU, RX, RL, PX, tx)`` of the workspace (``f_i``, ``H_x,i``, ``H_z,i``,
     the residuals, ``phi_x``, three scratch state vectors) and the number of entries used
-    (= :func:`workspace_size`)."""
+    (= :func:`workspace_size`). The views are borrowed (:mod:`views`): they live no longer than
+    ``W`` (called from Python, keep ``W`` alive while using them)."""
     o = 0
-    FI = W[o:o + N * NX].reshape((N, NX))
+    FI = mat(W, o, N, NX)
     o += N * NX
-    HXI = W[o:o + N * NX].reshape((N, NX))
+    HXI = mat(W, o, N, NX)
     o += N * NX
-    RU = W[o:o + N * NUC].reshape((N, NUC))
+    RU = mat(W, o, N, NUC)
     o += N * NUC
-    RX = W[o:o + N * NX].reshape((N, NX))
+    RX = mat(W, o, N, NX)
     o += N * NX
-    RL = W[o:o + (N + 1) * NX].reshape((N + 1, NX))
+    RL = mat(W, o, N + 1, NX)
     o += (N + 1) * NX
-    PX = W[o:o + NX]
+    PX = seg(W, o, NX)
     o += NX
-    tx = W[o:o + 3 * NX].reshape((3, NX))
+    tx = mat(W, o, 3, NX)
     o += 3 * NX
     return (FI, HXI, RU, RX, RL, PX, tx), o
 

@@ -46,7 +46,7 @@ from .cgmres import (all_finite, dummy_curvature, horizon_length, horizon_rate, 
 from .linear import carve, sweep
 from .problem import NUC, NX, f, phix
 from .shooting import f_keep, hxhu_kept
-from .views import cube, plane, row, seg
+from .views import cube, flat, plane, row, seg
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -135,7 +135,7 @@ def _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0):
     for j in range(NX):
         X[0, j] = x[j]
     residuals(t, T, U, X, LMD, p, K, FI, HXI, RU, RX, RL, PX)
-    lmax = max_abs(LMD)
+    lmax = max_abs(flat(LMD))
     cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     f(t, x, U[0:NUC], p, dx0)
     return T, lmax, cmin, cfrac
@@ -208,7 +208,7 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
     XK = cube(W, o, kmax, N + 1, NX)
     LK = cube(W, o + kmax * (N + 1) * NX, kmax, N + 1, NX)
     RX, RL = ws[3], ws[4]
-    RUf = ws[2].reshape(n)
+    RUf = flat(ws[2])
     dx0, x1, fbuf = xs[0], xs[1], xs[2]
     T, lmax, cmin, cfrac = _begin(t, x, U, X, LMD, p, cfg, ws, vecs, K, dx0)
     t1 = t + h
@@ -226,8 +226,8 @@ def update_fd(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, Xs, Ls,
     m = krylov_G(Uw, x1, t1, T1, Gw, r, h, p, RX, RL, c, XK, LK, K, V, Hm, vecs, small, fbuf, cfg[5], dU)
     # the state and costate rates along the solved dU, from the products' trajectories
     nt = (N + 1) * NX
-    _rate(plane(D, 0).reshape(nt), Xs.reshape(nt), W, o, m, small[3], X.reshape(nt), inv_h)
-    _rate(plane(D, 1).reshape(nt), Ls.reshape(nt), W, o + kmax * nt, m, small[3], LMD.reshape(nt), inv_h)
+    _rate(flat(plane(D, 0)), flat(Xs), W, o, m, small[3], flat(X), inv_h)
+    _rate(flat(plane(D, 1)), flat(Ls), W, o + kmax * nt, m, small[3], flat(LMD), inv_h)
     res = _advance(U, dU, X, LMD, ws, D, dt)
     return res, m, max_abs(U), lmax, cmin, cfrac
 
@@ -273,8 +273,8 @@ def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
         r[i] = -r[i]
     m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, cfg[5], XK, LK, True)
     # the state and costate rates along the solved dU
-    _add_products(plane(D, 0).reshape(nt), W, o, m, small[3])
-    _add_products(plane(D, 1).reshape(nt), W, o + kmax * nt, m, small[3])
+    _add_products(flat(plane(D, 0)), W, o, m, small[3])
+    _add_products(flat(plane(D, 1)), W, o + kmax * nt, m, small[3])
     res = _advance(U, dU, X, LMD, ws, D, dt)
     return res, m, max_abs(U), lmax, cmin, cfrac
 

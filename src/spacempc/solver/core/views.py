@@ -6,7 +6,7 @@ operations (``NRT_incref``/``NRT_decref``), and in the stage loops of the sweeps
 kernels of the 1-D models are a handful of flops, they took about a third of the compiled time
 of a multiple-shooting update (profiled with ``perf``).
 
-:func:`seg`, :func:`row` and :func:`plane` build the same views without a memory block (``meminfo``
+:func:`seg`, :func:`row`, :func:`plane`, :func:`mat`, :func:`cube` and :func:`flat` build the same views without a memory block (``meminfo``
 is null), so numba's reference counting sees nothing to count and skips them (a null check, no
 atomic).
 They *borrow* the parent's memory: a borrowed view must not outlive its parent, must not be
@@ -118,5 +118,21 @@ def cube(typingctx, a, start, n0, n1, n2):
     def codegen(context, builder, sig, args):
         base = make_array(sig.args[0])(context, builder, value=args[0])
         return _borrowed_nd(context, builder, base, args[1], [args[2], args[3], args[4]])
+
+    return sig, codegen
+
+
+@intrinsic
+def flat(typingctx, A):
+    """All of a C-contiguous float64 array (1-D to 3-D) as a 1-D vector, borrowed (no reference
+    count, and none of numba's ``reshape`` machinery: a runtime call and a sizeable compile at
+    every use)."""
+    if not (isinstance(A, types.Array) and A.dtype == types.float64 and A.layout == "C" and 1 <= A.ndim <= 3):
+        raise TypingError(f"flat: expected a C-contiguous float64 array of 1 to 3 dimensions, got {A}")
+    sig = _VEC(A)
+
+    def codegen(context, builder, sig, args):
+        base = make_array(sig.args[0])(context, builder, value=args[0])
+        return _borrowed(context, builder, base, context.get_constant(types.intp, 0), base.nitems)
 
     return sig, codegen
