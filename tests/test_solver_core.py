@@ -2,6 +2,8 @@
 exact sweep without residual terms, multiple shooting's differenced G against its sensitivity
 sweep, and the flat scratch buffer of a controller."""
 
+import sys
+
 import numpy as np
 import pytest
 from numba import njit
@@ -231,9 +233,6 @@ def test_supervisor_reads_plain_stats_like_any_stats(residual_limit):
 def test_flat_view_is_the_whole_array_in_order():
     """views.flat: a C-contiguous array of 1 to 3 dimensions as one borrowed vector (row-major
     order, writes reach the array); other arrays are refused at compile time."""
-    from numba import njit
-    from numba.core.errors import TypingError
-
     from spacempc.solver.core.views import flat
 
     @njit
@@ -252,3 +251,41 @@ def test_flat_view_is_the_whole_array_in_order():
         np.testing.assert_array_equal(A, 2.0 * ref)
     with pytest.raises(TypingError, match="flat: expected a C-contiguous float64"):
         scaled_copy(np.zeros((4, 4))[:, ::2], np.zeros(8))
+
+
+def _first_run_probe_ocp():
+    """A problem of its own (so its package's dispatchers start empty in this process): a box-
+    bounded double integrator."""
+    ocp = smp.OCP("first_run_probe")
+    x1, x2 = ocp.states("x1 x2", units="m m/s")
+    (u,) = ocp.inputs("u", units="N")
+    ocp.dynamics = [x2, u - 0.1 * x2]
+    ocp.stage_cost = (x1 - 1.0) ** 2 / 2 + x2**2 / 2 + u**2 / 20
+    ocp.terminal_cost = (x1 - 1.0) ** 2 + x2**2
+    ocp.bound_input(u, -1.0, 1.0, dummy_weight=0.01)
+    return ocp
+
+
+def test_a_first_run_compiles_only_what_the_update_needs():
+    """First-run compile cost (issue 13): the multiple-shooting update, its initialisation and the
+    plant compile each function once, with one signature; the update bodies and the workspace
+    carving are inlined into the entry (no library of their own), and multiple/fd starts its
+    unknowns with the G its update compiles, not with F."""
+    ocp = _first_run_probe_ocp()
+    c = smp.CGMRES(ocp, smp.Horizon(1.0, 1.0), smp.SolverSettings(N=8, kmax=3, shooting="multiple"))
+    x = np.array([0.0, 0.0])
+    c.init(0.0, x)
+    u = c.update(0.0, x)
+    smp.RK4Plant(c.problem).step(0.0, x, u, 0.01)
+    pkg = c._core.__name__.rsplit(".", 1)[0]
+    compiled = {}
+    for name in ("cgmres", "multiple", "linear", "shooting", "integrate", "problem"):
+        mod = sys.modules[f"{pkg}.{name}"]
+        for attr, obj in vars(mod).items():
+            if getattr(obj, "__module__", None) == mod.__name__ and hasattr(obj, "overloads"):
+                compiled[f"{name}.{attr}"] = len(obj.overloads)
+    assert compiled["multiple.step_fd"] == 1 and compiled["integrate.rk4_into"] == 1
+    assert {k: v for k, v in compiled.items() if v > 1} == {}  # no function compiled twice
+    for inlined in ("multiple.update_fd", "multiple.krylov_G", "linear.carve", "cgmres.update", "cgmres.krylov_solve"):
+        assert compiled[inlined] == 0, inlined
+    assert compiled["shooting.F"] == 0  # the start of the unknowns used G
