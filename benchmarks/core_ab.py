@@ -26,14 +26,13 @@ import argparse
 import hashlib
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 import spacempc.codegen as cg
 from profile_update import _build  # the controller at a closed-loop state (300 samples)
-from variant_ratios import VARIANTS, _copy_only, _run
+from variant_ratios import VARIANTS, case, interleaved_us
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = "src/spacempc/solver/core"
@@ -67,26 +66,9 @@ def build_with_core(sources: dict[str, bytes] | None, name: str, variant: str, N
 
 def compare(base: dict[str, bytes], name: str, variant: str, N: int, reps: int, rounds: int):
     """``(base µs, this µs, median ratio this / base, same bits)`` of one case."""
-    cases = []
-    for src in (base, None):
-        ctrl, x, t = build_with_core(src, name, variant, N)
-        S0, S = ctrl._S.copy(), ctrl._S.copy()
-        _run(ctrl._step, 1, t, x, S0, S)
-        _copy_only(1, S0, S)
-        cases.append((ctrl._step, t, x, S0, S))
+    cases = [case(*build_with_core(src, name, variant, N)) for src in (base, None)]
     same = bool(np.array_equal(cases[0][4], cases[1][4], equal_nan=True))  # the buffers after one update
-    rows = []
-    for _ in range(rounds):
-        row = []
-        for step, t, x, S0, S in cases:
-            t0 = time.thread_time()
-            _run(step, reps, t, x, S0, S)
-            a = time.thread_time() - t0
-            t0 = time.thread_time()
-            _copy_only(reps, S0, S)
-            row.append((a - (time.thread_time() - t0)) / reps)
-        rows.append(row)
-    rows = np.array(rows) * 1e6
+    rows = interleaved_us(cases, reps, rounds)
     med = np.median(rows, axis=0)
     return med[0], med[1], float(np.median(rows[:, 1] / rows[:, 0])), same
 

@@ -44,15 +44,18 @@ def _copy_only(n, S0, S):
         S[:] = S0
 
 
-def ratios(name: str, variants: list[str], N: int, reps: int, rounds: int):
-    """Median µs per compiled update and median per-round ratio to ``variants[0]``."""
-    cases = []
-    for v in variants:
-        ctrl, x, t = _build(name, v, N)
-        S0, S = ctrl._S.copy(), ctrl._S.copy()
-        _run(ctrl._step, 1, t, x, S0, S)
-        _copy_only(1, S0, S)
-        cases.append((ctrl._step, t, x, S0, S))
+def case(ctrl, x, t):
+    """``(step, t, x, S0, S)``: a controller's compiled entry at ``(t, x)`` with its buffer
+    (``S0``) and a working copy, called once (compiled) for :func:`interleaved_us`."""
+    S0, S = ctrl._S.copy(), ctrl._S.copy()
+    _run(ctrl._step, 1, t, x, S0, S)
+    _copy_only(1, S0, S)
+    return ctrl._step, t, x, S0, S
+
+
+def interleaved_us(cases, reps: int, rounds: int) -> np.ndarray:
+    """CPU µs per compiled update, ``(rounds, len(cases))``: each round times ``reps`` updates of
+    every case on fresh copies of its buffer (the copying timed alone and subtracted)."""
     rows = []
     for _ in range(rounds):
         row = []
@@ -64,7 +67,12 @@ def ratios(name: str, variants: list[str], N: int, reps: int, rounds: int):
             _copy_only(reps, S0, S)
             row.append((a - (time.thread_time() - t0)) / reps)
         rows.append(row)
-    rows = np.array(rows) * 1e6
+    return np.array(rows) * 1e6
+
+
+def ratios(name: str, variants: list[str], N: int, reps: int, rounds: int):
+    """Median µs per compiled update and median per-round ratio to ``variants[0]``."""
+    rows = interleaved_us([case(*_build(name, v, N)) for v in variants], reps, rounds)
     return np.median(rows, axis=0), np.median(rows / rows[:, :1], axis=0)
 
 
