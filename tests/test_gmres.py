@@ -107,7 +107,8 @@ def test_fused_gram_schmidt_gives_the_bits_of_subtract_then_dot():
     """arnoldi_givens fuses each subtraction of modified Gram-Schmidt with the next dot product
     (or the norm) in one vectorised pass; the Hessenberg column, the rotations, the new basis
     vector and the orthogonalised w equal those of the plain loops, one after the other, bit
-    for bit (lengths with and without a vector part and a tail)."""
+    for bit (lengths with and without a vector part and a tail; both apply the rotations with
+    the kernel's own ``_givens``)."""
     import math
     import sys
 
@@ -117,7 +118,7 @@ def test_fused_gram_schmidt_gives_the_bits_of_subtract_then_dot():
     from spacempc.solver.core.views import row
 
     g = sys.modules["spacempc.solver.gmres"]
-    dot = g._dot
+    dot, givens = g._dot, g._givens
 
     @njit(fastmath=FASTMATH)
     def plain(V, Hm, cs, sn, gg, k, w, tol):
@@ -134,24 +135,7 @@ def test_fused_gram_schmidt_gives_the_bits_of_subtract_then_dot():
             inv = 1.0 / wn
             for i in range(n):
                 V[k + 1, i] = w[i] * inv
-        for j in range(k):
-            a = Hm[j, k]
-            b = Hm[j + 1, k]
-            Hm[j, k] = cs[j] * a + sn[j] * b
-            Hm[j + 1, k] = -sn[j] * a + cs[j] * b
-        a = Hm[k, k]
-        b = Hm[k + 1, k]
-        r = math.hypot(a, b)
-        if r == 0.0:
-            cs[k] = 1.0
-            sn[k] = 0.0
-        else:
-            cs[k] = a / r
-            sn[k] = b / r
-        Hm[k, k] = r
-        Hm[k + 1, k] = 0.0
-        gg[k + 1] = -sn[k] * gg[k]
-        gg[k] = cs[k] * gg[k]
+        givens(Hm, cs, sn, gg, k)  # the rotations are shared: the Gram-Schmidt is what is tested
         return breakdown
 
     kmax = 5

@@ -203,7 +203,14 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
         inv = 1.0 / wn
         for i in range(n):
             V[k + 1, i] = w[i] * inv
-    # apply the previous rotations to the new column
+    _givens(Hm, cs, sn, g, k)
+    return breakdown
+
+
+@njit_cached(inline="always")
+def _givens(Hm, cs, sn, g, k):
+    """Apply the previous rotations to column ``k`` of ``Hm``, form rotation ``k`` that zeroes
+    ``Hm[k+1, k]``, and rotate the right-hand side ``g`` with it."""
     for j in range(k):
         a = Hm[j, k]
         b = Hm[j + 1, k]
@@ -222,7 +229,6 @@ def arnoldi_givens(V, Hm, cs, sn, g, k, w, breakdown_tol):
     Hm[k + 1, k] = 0.0
     g[k + 1] = -sn[k] * g[k]
     g[k] = cs[k] * g[k]
-    return breakdown
 
 
 @njit_cached()
