@@ -38,6 +38,17 @@ VARIANTS = ["single/fd", "single/exact", "multiple/fd", "multiple/exact"]
 
 def _build(name, variant, N, warm=300):
     shoot, der = variant.split("/")
+    if name.startswith("servicer"):  # servicer1..3: bench_multibody's servicer (its settings)
+        from spacempc.multibody.examples import servicer_ocp
+        ocp = servicer_ocp(int(name[8:])).ocp
+        ctrl = smp.CGMRES(ocp, smp.Horizon(2.0, 1.0),
+                          smp.SolverSettings(dt=0.01, N=N, kmax=5, shooting=shoot, derivatives=der))
+        plant, x = smp.RK4Plant(ocp), np.zeros(ocp.nx)
+        ctrl.init(0.0, x)
+        for k in range(warm):
+            u = ctrl.update(k * ctrl.dt, x)
+            x = plant.step(k * ctrl.dt, x, u[None, :], ctrl.dt)
+        return ctrl, x, warm * ctrl.dt
     s = sc.load(name, [f"solver.shooting={shoot}", f"solver.derivatives={der}", "actuator.kind=ideal",
                        f"solver.N={N}"])
     ocp = sc.build_ocp(s)

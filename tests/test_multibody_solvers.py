@@ -72,8 +72,8 @@ def test_implicit_kernels_against_numpy_and_central_differences(model, prob):
         keep, out_k = np.full(prob.problem.NK, np.nan), np.zeros(ocp.nx)
         prob.problem.f_keep(0.0, x, z, p, out_k, keep)
         np.testing.assert_array_equal(out_k, out)
-        assert np.all(np.isfinite(keep))
         names = prob.problem.KEEP_NAMES
+        assert np.all(np.isfinite(keep[:names.index("_da0")]))  # the directional sweep's slots follow
         nq = len(model.q)
         np.testing.assert_array_equal([keep[names.index(f"_a{i}")] for i in range(nq)], out[nq:])
         hx_k, hu_k = np.zeros(ocp.nx), np.zeros(ocp.nuc)
@@ -95,6 +95,21 @@ def test_implicit_kernels_against_numpy_and_central_differences(model, prob):
         prob.hxhu(0.0, x - e * dx, z - e * dz, lm - e * dl, p, hxm, hum)
         np.testing.assert_allclose(hxd, (hxp - hxm) / (2 * e), rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(hud, (hup - hum) / (2 * e), rtol=1e-6, atol=1e-6)
+        # the exact sweeps' stage cache, along a time direction too: f_dir_kept loads the
+        # forward sweep's stage and leaves da, hxhu_dir_kept loads both; each equals the kernel
+        # that computes everything itself to rounding
+        dt = RNG.normal()
+        assert names[-nq:] == tuple(f"_da{i}" for i in range(nq))
+        fd_t, fd_k = np.zeros(ocp.nx), np.zeros(ocp.nx)
+        prob.f_dir(0.0, x, z, p, dt, dx, dz, fd_t)
+        prob.problem.f_dir_kept(0.0, x, z, p, dt, dx, dz, keep, fd_k)
+        np.testing.assert_allclose(fd_k, fd_t, rtol=1e-12, atol=1e-12 * np.abs(fd_t).max())
+        np.testing.assert_array_equal([keep[names.index(f"_da{i}")] for i in range(nq)], fd_k[nq:])
+        hxd_t, hud_t, hxd_k, hud_k = np.zeros(ocp.nx), np.zeros(ocp.nuc), np.zeros(ocp.nx), np.zeros(ocp.nuc)
+        prob.hxhu_dir(0.0, x, z, lm, p, dt, dx, dz, dl, hxd_t, hud_t)
+        prob.problem.hxhu_dir_kept(0.0, x, z, lm, p, dt, dx, dz, dl, keep, hxd_k, hud_k)
+        np.testing.assert_allclose(hxd_k, hxd_t, rtol=1e-12, atol=1e-12 * np.abs(hxd_t).max())
+        np.testing.assert_allclose(hud_k, hud_t, rtol=1e-12, atol=1e-12 * np.abs(hud_t).max())
         # the Jacobian kernels are the directional ones on unit vectors
         J = np.zeros((ocp.nuc, ocp.nuc))
         prob.huu(0.0, x, z, lm, p, J)
@@ -102,6 +117,42 @@ def test_implicit_kernels_against_numpy_and_central_differences(model, prob):
         g = np.zeros(ocp.ng)
         prob.g_ineq(0.0, x, z, p, g)
         assert g.shape == (3,) and np.all(np.isfinite(g))
+
+
+def test_exact_sweeps_on_the_stage_cache_equal_central_differences_of_F(model, prob):
+    """The sensitivity sweeps of the exact variants read each stage's factorisation, accelerations,
+    adjoint and (backward) ``da`` from the stage cache that ``F_store`` and their own forward
+    sweep leave: along (dU, dx0, dt = 1) and along dU alone (a GMRES product) they are the
+    derivatives of F, by central differences at a generic point."""
+    ocp = model.ocp
+    c = smp.CGMRES(prob, smp.Horizon(2.0, 1.0), smp.SolverSettings(dt=0.01, N=8, kmax=3, derivatives="exact"))
+    t = 0.4
+    c.init(t, _x0(model), solve=False)
+    x = _x0(model) + 0.2 * RNG.normal(size=ocp.nx)  # a generic point, not a solution
+    c.U[:] += 0.3 * RNG.normal(size=c.U.size)
+    core, lin, sh = c._core, c._linear, prob.core("shooting")
+    N, n = c.N, c.U.size
+    X, LMD = np.zeros((N + 1, ocp.nx)), np.zeros((N + 1, ocp.nx))
+    K = np.zeros_like(c._K)
+
+    def F(U, x0, tt):
+        out = np.zeros(n)
+        sh.F(U, x0, tt, core.horizon_length(tt, 2.0, 1.0), c.p, X, LMD, K, np.zeros(ocp.nx), out)
+        return out
+
+    dU, dx0, e = RNG.normal(size=n), RNG.normal(size=ocp.nx), 1e-6
+    T, Tdot = core.horizon_length(t, 2.0, 1.0), core.horizon_rate(t, 2.0, 1.0)
+    ws, _ = lin.carve(c._W, N)
+    c._K[:] = np.nan  # everything the sweeps read is written by F_store first
+    sh.F_store(c.U, x, t, T, c.p, c._X, c._LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
+    full, prod = np.zeros(n), np.zeros(n)
+    lin.sweep_single_exact(dU, dx0, 1.0, Tdot, T, 0.0, 1.0, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1],
+                           full)
+    cd = (F(c.U + e * dU, x + e * dx0, t + e) - F(c.U - e * dU, x - e * dx0, t - e)) / (2 * e)
+    np.testing.assert_allclose(full, cd, rtol=1e-5, atol=1e-5 * np.abs(cd).max())
+    lin.sweep_product(dU, T, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1], prod)
+    cd_u = (F(c.U + e * dU, x, t) - F(c.U - e * dU, x, t)) / (2 * e)
+    np.testing.assert_allclose(prod, cd_u, rtol=1e-5, atol=1e-5 * np.abs(cd_u).max())
 
 
 def _hu_dir(prob, x, z, lm, p, dz):

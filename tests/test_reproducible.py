@@ -143,7 +143,9 @@ def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
     assert kl == {"at_import": [], "after": FD_KERNELS}
     assert (late[num].to_numpy() == a).all(), "a kernel compiled at its first call changed the run"
     exact, ke = _mb_run(tmp_path, cache, "exact", "exact")
-    assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["hxhu_dir"])
+    # the exact sweeps read the stage cache: their kernels load the factorisation, never
+    # compiling the hxhu_dir that evaluates everything itself
+    assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["f_dir_kept", "hxhu_dir_kept"])
     assert (exact["status"] == "ok").all()
     # the exact controller follows the same loop (its derivatives are the fd ones' limit)
     assert np.abs(exact["s1b_x"] - cold["s1b_x"]).max() < 1e-3

@@ -97,9 +97,9 @@ def test_lean_single_exact_sweep_equals_the_general_sweep():
     dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
     for s, cu in ((1.0, 1.0), (0.0, 0.0)):
         ref, out = np.zeros(n), np.zeros(n)
-        lin.sweep(dz, dx0, s, Tdot, T, cu, 0.0, 0.8, t, c.U, X, LMD, c.p, ws, c._D[0], c._D[1], ref)
+        lin.sweep(dz, dx0, s, Tdot, T, cu, 0.0, 0.8, t, c.U, X, LMD, c._K, c.p, ws, c._D[0], c._D[1], ref)
         D_ref = c._D.copy()
-        lin.sweep_single_exact(dz, dx0, s, Tdot, T, cu, 0.8, t, c.U, X, LMD, c.p, ws, c._D[0], c._D[1], out)
+        lin.sweep_single_exact(dz, dx0, s, Tdot, T, cu, 0.8, t, c.U, X, LMD, c._K, c.p, ws, c._D[0], c._D[1], out)
         np.testing.assert_allclose(out, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
         np.testing.assert_allclose(c._D, D_ref, rtol=1e-13, atol=1e-13 * np.abs(D_ref).max())
 
@@ -119,7 +119,7 @@ def test_differenced_G_of_multiple_shooting_equals_its_sensitivity_sweep():
     assert np.abs(RX).max() > 1e-2 and np.abs(RL).max() > 1e-2
     dz, dx0 = rng.normal(size=n), rng.normal(size=c.nx)
     exact = np.zeros(n)
-    lin.sweep(dz, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, c.U, c.X, c.LMD, c.p, ws, c._D[0], c._D[1], exact)
+    lin.sweep(dz, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, c.U, c.X, c.LMD, c._K, c.p, ws, c._D[0], c._D[1], exact)
     D = c._D.copy()
     RU0 = RU.reshape(n).copy()
     for h in (1e-5, 1e-6):

@@ -44,15 +44,15 @@ def test_exact_sweep_equals_central_differences_of_F(builder, x):
     ws, _ = lin.carve(c._W, N)
     sh.F_store(c.U, x, t, T, c.p, c._X, c._LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
     out = np.zeros(n)
-    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, c._D[0], c._D[1], out)
+    lin.sweep(dU, dx0, 1.0, Tdot, T, 0.0, 0.0, 1.0, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1], out)
     np.testing.assert_allclose(out, fd, rtol=1e-5, atol=1e-5 * np.abs(fd).max())
     # a GMRES product: along dU alone (no x0 or time direction), by the lean product sweep
     fd_u = (F(c.U + eps * dU, x, t) - F(c.U - eps * dU, x, t)) / (2 * eps)
     prod = np.zeros(n)
-    lin.sweep_product(dU, T, t, c.U, c._X, c._LMD, c.p, ws, c._D[0], c._D[1], prod)
+    lin.sweep_product(dU, T, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1], prod)
     np.testing.assert_allclose(prod, fd_u, rtol=1e-5, atol=1e-5 * np.abs(fd_u).max())
     full = np.zeros(n)
-    lin.sweep_single_exact(dU, np.zeros(ocp.nx), 0.0, Tdot, T, 0.0, 1.0, t, c.U, c._X, c._LMD, c.p, ws, c._D[0],
+    lin.sweep_single_exact(dU, np.zeros(ocp.nx), 0.0, Tdot, T, 0.0, 1.0, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0],
                            c._D[1], full)
     # the terms it leaves out are zero: the same values up to how the compiler fuses the rest
     np.testing.assert_allclose(prod, full, rtol=1e-12, atol=1e-12 * np.abs(full).max())

@@ -30,8 +30,13 @@ place). A two-link servicer's dynamics kernel needs 7 pairs instead of 28 librar
 
 The stage cache: in the single-shooting sweeps the backward sweep's ``H_x``, ``H_z`` are taken at
 the forward sweep's ``(t_i, x_i, u_i)``. ``f_keep`` stores ``L``, ``1/D``, ``a`` and the
-``sin``/``cos`` pairs (``NK`` values, ``KEEP_NAMES``) in a row ``keep``, each right after it is
-computed; ``hxhu_kept`` reads them at each use and evaluates neither ``M`` nor ``r``.
+``sin``/``cos`` pairs in a row ``keep``, each right after it is computed; ``hxhu_kept`` reads
+them at each use and evaluates neither ``M`` nor ``r``. The exact variants' sensitivity sweeps
+run at those same points (after ``F_store`` or multiple shooting's residuals): ``f_dir_kept``
+loads the factorisation, ``a`` and the pairs, solves only for ``da`` and stores it;
+``hxhu_dir_kept``, at the same stage and direction in the backward sweep, loads ``da`` too and
+solves only for the adjoint ``nu`` and ``dnu``. The row's ``NK`` values are named by
+``KEEP_NAMES``.
 
 The large implicit kernels are compiled as separate functions (no ``inline="always"``): a call
 costs a few nanoseconds next to their hundreds, and inlining them into each solver loop that
@@ -1038,6 +1043,15 @@ class _Kernel:
             lines.append(f"{ind}{out[i]} = " + (" - ".join([head] + terms) if terms else head))
         return lines
 
+    def pairs_read(self, solves, outputs) -> set:
+        """Names of the (non-parameter) ``sin``/``cos`` pairs that a kernel of ``solves`` and
+        ``outputs`` reads when the factorisation of ``M`` is loaded (``given``): the slots of
+        the stage cache that :meth:`body` would load for them."""
+        names: set = set()
+        for e in [e for _, rhs in solves for e in rhs] + [e for _, e in outputs]:
+            names |= {v.name for v in e.free_symbols}
+        return {v.name for v in self.trig.dth if v.name in names and not self.trig.param_only(v)}
+
     def factor_names(self) -> list[str]:
         """Names of the factorisation's values that a solve reads: ``L`` below the diagonal
         (structural zeros skipped) and ``1 / D``."""
@@ -1056,8 +1070,8 @@ class _Kernel:
         are loaded from ``keep[slot]`` instead of computed (``M`` is then not evaluated);
         together with every (non-parameter) ``sin``/``cos`` pair that the kernel reads, in
         the slots after them; :attr:`loaded` lists the names of all slots in order. ``store``
-        lists names whose values the kernel writes into ``keep`` (in that order) and
-        ``extra_trig`` the pairs it computes for them beyond its own."""
+        lists names whose values the kernel writes into ``keep`` (in that order; or
+        ``{name: slot}``) and ``extra_trig`` the pairs it computes for them beyond its own."""
         n = self.n
         self.pre = ([], [])
         level: dict = {}
@@ -1085,7 +1099,8 @@ class _Kernel:
         loads = dict(given or {})
         if given is not None:  # and every (non-parameter) pair the expressions read, after them
             for name in sorted(v.name for v in self.trig.dth if v.name in used and v.name not in have):
-                loads[name] = len(loads)
+                if name not in loads:
+                    loads[name] = max(loads.values(), default=-1) + 1
         self.loaded = list(loads)
         lines: list[str] = self.trig.lines(used | set(extra_trig), ind, have | set(loads))
 
@@ -1119,7 +1134,7 @@ class _Kernel:
             lines = [pat.sub(lambda m: f"keep[{loads[m.group(1)]}]", ln) for ln in lines]
         if store:
             # each value stored right after the line that computes it (none stays live to the end)
-            slot = {nm: k for k, nm in enumerate(store)}
+            slot = dict(store) if isinstance(store, dict) else {nm: k for k, nm in enumerate(store)}
             out: list[str] = []
             for ln in lines:
                 out.append(ln)
@@ -1457,17 +1472,34 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     plain("phixx(t, x, p, out)", [(f"out[{i}, {j}]", phixx[i][j]) for i in range(nx) for j in range(nx)])
     plain("phixt(t, x, p, out)", tg("out", phixt))
     plain("hvv(t, x, u, lmd, p, out)", tg("out", hvv))
-    # the stage cache of the single-shooting sweeps (solver.core.shooting): the forward sweep's
-    # f_keep leaves the factorisation of M, the accelerations and the sin/cos pairs of each
-    # stage in a row of keep; hxhu_kept, at the same (t, x, u) in the backward sweep, loads them
-    given = {nm: k for k, nm in enumerate(K.factor_names() + [str(a) for a in As])}
-    kernel("hxhu_kept(t, x, u, lmd, p, keep, hx, hu)", [sol_nu], tg("hx", hx) + tg("hu", hz), given=given)
-    layout = list(K.loaded)
-    kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=layout,
-           extra_trig=frozenset(layout[len(given):]))
-    kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], tg("out", f_dir))
-    kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn],
-           tg("hx", hx_dir) + tg("hu", hz_dir))
+    # the stage cache of the sweeps (solver.core.shooting, solver.core.linear): the forward
+    # sweep's f_keep leaves the factorisation of M, the accelerations and the sin/cos pairs of
+    # each stage in a row of keep; hxhu_kept, at the same (t, x, u) in the backward sweep, loads
+    # them. The exact variants' sensitivity sweeps run at those same points: f_dir_kept loads
+    # them too and leaves da (along its direction), which hxhu_dir_kept, at the same stage and
+    # direction in the backward sweep, loads as well. hxhu_dir_kept solves for the adjoint nu
+    # itself (one solve): stored by hxhu_kept, its extra use blocked the fusion of multiply-adds
+    # there, and so changed the last bits of the fd variants
+    out_h = tg("hx", hx) + tg("hu", hz)
+    out_fd = tg("out", f_dir)
+    out_hd = tg("hx", hx_dir) + tg("hu", hz_dir)
+    pairs = sorted(K.pairs_read([sol_nu], out_h) | K.pairs_read([sol_da], out_fd) | K.pairs_read([sol_dn], out_hd))
+    layout = K.factor_names() + [str(a) for a in As] + pairs
+    given = {nm: k for k, nm in enumerate(layout)}
+    da_slots = {str(v): len(layout) + i for i, v in enumerate(das)}
+
+    def kept(sig, solves, outputs, loads, **cache):
+        kernel(sig, solves, outputs, given=loads, **cache)
+        if K.loaded != list(loads):  # pragma: no cover - guards the layout of the stage cache
+            raise RuntimeError(f"stage cache: {sig} reads {sorted(set(K.loaded) - set(loads))} outside its layout")
+
+    kept("hxhu_kept(t, x, u, lmd, p, keep, hx, hu)", [sol_nu], out_h, given)
+    kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=layout, extra_trig=frozenset(pairs))
+    kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], out_fd)
+    kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn], out_hd)
+    kept("f_dir_kept(t, x, u, p, dt, dx, dz, keep, out)", [sol_da], out_fd, given, store=da_slots)
+    kept("hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)", [sol_nu, sol_dn], out_hd, given | da_slots)
+    layout = layout + list(da_slots)
     kernel("hu_dirz(t, x, u, lmd, p, dz, hu)", [sol_a, sol_nu, (das, minus_dRz), (dns, Hha_dirz)], tg("hu", hz_dirz))
     plain("phix_dir(t, x, p, dt, dx, out)", tg("out", phix_dir))
     plain("g_ineq(t, x, u, p, out)", tg("out", g_ineq))

@@ -282,7 +282,7 @@ def residual(t, x, U, p, cfg, X, LMD, K, vecs, xs):
 
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
-def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, tol, XK, LK, keep):
+def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D, tol, XK, LK, keep):
     """``du += delta``, delta from GMRES(kmax) on ``A delta = r`` with ``A v`` the exact
     single-shooting sweep without forcing (:func:`linear.sweep_product`). With ``keep`` the
     state and costate derivatives of the ``k``-th product are kept in ``XK[k]``, ``LK[k]``
@@ -296,9 +296,9 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, to
     m = 0
     for k in range(kmax):
         if keep:
-            sweep_product(V[k], T, t, U, X, LMD, p, ws, plane(XK, k), plane(LK, k), w)
+            sweep_product(V[k], T, t, U, X, LMD, K, p, ws, plane(XK, k), plane(LK, k), w)
         else:
-            sweep_product(V[k], T, t, U, X, LMD, p, ws, D[0], D[1], w)
+            sweep_product(V[k], T, t, U, X, LMD, K, p, ws, D[0], D[1], w)
         m = k + 1
         if arnoldi_givens(V, Hm, small[0], small[1], small[2], k, w, tol * beta):
             break
@@ -334,10 +334,10 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     du, r = vecs[3], vecs[1]
     for i in range(n):
         du[i] = dU[i]
-    sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
+    sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, K, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, cfg[5], D, D, False)
+    m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D, cfg[5], D, D, False)
     res2 = 0.0
     for i in range(n):
         res2 += RU[i] * RU[i]

@@ -268,10 +268,10 @@ def update_exact(t, x, U, dU, X, LMD, p, cfg, W, V, Hm, vecs, small, xs, D, K):
     Tdot = horizon_rate(t, cfg[0], cfg[1])
     r = vecs[0]
     # the forcing, and the rates along the warm start dU (into D)
-    sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, p, ws, D[0], D[1], r)
+    sweep(dU, dx0, 1.0, Tdot, T, 1.0, 1.0, zeta, t, U, X, LMD, K, p, ws, D[0], D[1], r)
     for i in range(n):
         r[i] = -r[i]
-    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, T, t, U, X, LMD, p, D, cfg[5], XK, LK, True)
+    m = krylov_single_exact(r, dU, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D, cfg[5], XK, LK, True)
     # the state and costate rates along the solved dU
     _add_products(flat(plane(D, 0)), W, o, m, small[3])
     _add_products(flat(plane(D, 1)), W, o + kmax * nt, m, small[3])
