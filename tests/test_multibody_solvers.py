@@ -153,6 +153,15 @@ def test_exact_sweeps_on_the_stage_cache_equal_central_differences_of_F(model, p
     lin.sweep_product(dU, T, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1], prod)
     cd_u = (F(c.U + e * dU, x, t) - F(c.U - e * dU, x, t)) / (2 * e)
     np.testing.assert_allclose(prod, cd_u, rtol=1e-5, atol=1e-5 * np.abs(cd_u).max())
+    # single/exact's forcing in one pass (prediction and sweep together) from an empty cache
+    ref, one = np.zeros(n), np.zeros(n)
+    lin.sweep_single_exact(dU, dx0, 1.0, Tdot, T, 1.0, 0.8, t, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1],
+                           ref)
+    D_ref, X_ref, L_ref = c._D.copy(), c._X.copy(), c._LMD.copy()
+    c._K[:], c._X[:], c._LMD[:] = np.nan, np.nan, np.nan
+    lin.store_and_sweep(dU, dx0, Tdot, T, 0.8, t, x, c.U, c._X, c._LMD, c._K, c.p, ws, c._D[0], c._D[1], one)
+    for got, want in ((c._X, X_ref), (c._LMD, L_ref), (c._D, D_ref), (one, ref)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
 def _hu_dir(prob, x, z, lm, p, dz):

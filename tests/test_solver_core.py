@@ -104,6 +104,27 @@ def test_lean_single_exact_sweep_equals_the_general_sweep():
         np.testing.assert_allclose(c._D, D_ref, rtol=1e-13, atol=1e-13 * np.abs(D_ref).max())
 
 
+def test_store_and_sweep_is_the_prediction_then_the_forcing_sweep():
+    """single/exact's one-pass forcing equals ``F_store`` followed by ``sweep_single_exact``
+    (``s = 1``, ``cu = 1``): the prediction, H_z, the stage cache and the sweep's rates and rows,
+    to rounding (the compiler may fuse the multiply-adds of the joined loops differently)."""
+    c, x, t, T, Tdot, lin, rng = _base_point("single", "exact")
+    sh = c.problem.core("shooting")
+    N, n, nx, zeta = c.N, c.U.size, c.nx, 0.8
+    ws, _ = lin.carve(c._W, N)
+    dz, dx0 = rng.normal(size=n), rng.normal(size=nx)
+    X, LMD, ref = np.zeros((N + 1, nx)), np.zeros((N + 1, nx)), np.zeros(n)
+    sh.F_store(c.U, x, t, T, c.p, X, LMD, c._K, ws[0], ws[1], ws[2].reshape(n))
+    RU_ref, K_ref = ws[2].copy(), c._K.copy()
+    lin.sweep_single_exact(dz, dx0, 1.0, Tdot, T, 1.0, zeta, t, c.U, X, LMD, c._K, c.p, ws, c._D[0], c._D[1], ref)
+    D_ref = c._D.copy()
+    c._D[:], ws[2][:], c._K[:] = np.nan, np.nan, np.nan
+    X2, LMD2, out = np.full_like(X, np.nan), np.full_like(LMD, np.nan), np.zeros(n)
+    lin.store_and_sweep(dz, dx0, Tdot, T, zeta, t, x, c.U, X2, LMD2, c._K, c.p, ws, c._D[0], c._D[1], out)
+    for got, want in ((X2, X), (LMD2, LMD), (ws[2], RU_ref), (c._K, K_ref), (c._D, D_ref), (out, ref)):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * max(1.0, np.abs(want).max(initial=0.0)))
+
+
 def test_differenced_G_of_multiple_shooting_equals_its_sensitivity_sweep():
     """At an inconsistent point (nonzero state and costate residuals), the forward difference of
     multiple shooting's G along (dz, dx0, dt = 1), with G keeping (1 - h zeta) times the

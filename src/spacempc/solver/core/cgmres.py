@@ -15,9 +15,9 @@ from spacempc._jit import FASTMATH
 
 from spacempc.solver.gmres import arnoldi_givens, gmres_combine, gmres_start
 
-from .linear import carve, sweep_product, sweep_single_exact
+from .linear import carve, store_and_sweep, sweep_product
 from .problem import NUC, NV, NX, f, hvv
-from .shooting import NK, F, F_store
+from .shooting import NK, F
 from .views import cube, flat, mat, plane, row, seg
 
 
@@ -309,7 +309,7 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D,
 @njit(cache=True, fastmath=FASTMATH, inline="always")
 def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K):
     """Single shooting with exact directional derivatives: the continuation linearised by
-    :func:`linear.sweep_single_exact`, GMRES over every stage row ``(u, v, mu)``, warm-started
+    :func:`linear.sweep_single_exact` (taken with the prediction, :func:`linear.store_and_sweep`), GMRES over every stage row ``(u, v, mu)``, warm-started
     at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
 
     Returns ``(||H_z||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t,
@@ -325,16 +325,16 @@ def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LM
     RU = flat(ws[2])
     T = horizon_length(t, cfg[0], cfg[1])
     Tdot = horizon_rate(t, cfg[0], cfg[1])
-    # X, LMD follow from U: no state or costate residuals
-    F_store(U, x, t, T, p, X, LMD, K, ws[0], ws[1], RU)
-    lmax = max_abs(flat(LMD))
-    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     dx0 = xs[0]
     f(t, x, U[0:NUC], p, dx0)
     du, r = vecs[3], vecs[1]
     for i in range(n):
         du[i] = dU[i]
-    sweep_single_exact(du, dx0, 1.0, Tdot, T, 1.0, zeta, t, U, X, LMD, K, p, ws, D[0], D[1], r)
+    # the prediction of U (X, LMD follow from U: no state or costate residuals) and the
+    # forcing along the warm start, in one pass
+    store_and_sweep(du, dx0, Tdot, T, zeta, t, x, U, X, LMD, K, p, ws, D[0], D[1], r)
+    lmax = max_abs(flat(LMD))
+    cmin, cfrac = dummy_curvature(t, T, U, X, LMD, p, vecs[4])
     for i in range(n):
         r[i] = -r[i]
     m = krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D, cfg[5], D, D, False)

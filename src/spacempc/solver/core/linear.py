@@ -31,7 +31,8 @@ from numba import njit
 from spacempc._jit import FASTMATH
 
 from . import problem as _problem
-from .problem import NUC, NX, f_dir, hxhu_dir, phix_dir
+from .problem import NUC, NX, f_dir, hxhu_dir, phix, phix_dir
+from .shooting import f_keep, hxhu_kept
 from .views import mat, row, seg
 
 NK = getattr(_problem, "NK", 0)
@@ -141,6 +142,47 @@ def sweep_single_exact(dz, dx0, s, Tdot, T, cu, zeta, t, U, X, LMD, K, p, ws, dX
                 out[i * NUC + k] += cz * RU[i, k]
         for j in range(NX):
             dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * HXI[i, j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def store_and_sweep(dz, dx0, Tdot, T, zeta, t, x0, U, X, LMD, K, p, ws, dX, dL, out):
+    """:func:`shooting.F_store` at ``(U, x0, t)`` and :func:`sweep_single_exact` along
+    ``(dz, dx0, s = 1)`` with ``cu = 1`` in one forward and one backward pass (the single/exact
+    update's forcing): each stage's kernel and its directional derivative one after the other,
+    at a point and a stage cache that are already in hand. Fills ``X``, ``LMD``, ``K``, ``RU``
+    (``ws[2]``, ``H_z``), ``dX``, ``dL`` and ``out``; the values are those of the two calls in
+    turn (``FI``, ``HXI`` stay in scratch: nothing after the forcing reads them)."""
+    RU, tx = ws[2], ws[6]
+    tx1, tx2, fi = tx[0], tx[1], tx[2]
+    N = RU.shape[0]
+    dtau = T / N
+    ddtau = Tdot / N
+    for j in range(NX):
+        X[0, j] = x0[j]
+        dX[0, j] = dx0[j]
+    for i in range(N):
+        ti = t + i * dtau
+        tdot = 1.0 + i * Tdot / N
+        xi, ui, ki = row(X, i), seg(U, i * NUC, NUC), row(K, i)
+        f_keep(ti, xi, ui, p, fi, ki)
+        f_dir_kept(ti, xi, ui, p, tdot, row(dX, i), seg(dz, i * NUC, NUC), ki, tx1)
+        for j in range(NX):
+            X[i + 1, j] = X[i, j] + dtau * fi[j]
+            dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * fi[j]
+    phix(t + T, row(X, N), p, row(LMD, N))
+    phix_dir(t + T, row(X, N), p, 1.0 + Tdot, row(dX, N), row(dL, N))
+    for i in range(N - 1, -1, -1):
+        ti = t + i * dtau
+        tdot = 1.0 + i * Tdot / N
+        xi, ui, ki, li = row(X, i), seg(U, i * NUC, NUC), row(K, i), row(LMD, i + 1)
+        hxhu_kept(ti, xi, ui, li, p, ki, fi, row(RU, i))
+        hxhu_dir_kept(ti, xi, ui, li, p, tdot, row(dX, i), seg(dz, i * NUC, NUC), row(dL, i + 1), ki, tx2,
+                      seg(out, i * NUC, NUC))
+        for k in range(NUC):
+            out[i * NUC + k] += zeta * RU[i, k]
+        for j in range(NX):
+            LMD[i, j] = LMD[i + 1, j] + dtau * fi[j]
+            dL[i, j] = dL[i + 1, j] + dtau * tx2[j] + ddtau * fi[j]
 
 
 @njit(cache=True, fastmath=FASTMATH)
