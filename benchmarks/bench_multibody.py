@@ -12,7 +12,8 @@ same OCP, N = 50, kmax = 5, dt = 0.01 s, growing horizon T_f = 2 s. Where the ti
 generated kernels' cost per call (``time.thread_time`` over a compiled loop, median of 7),
 their operation counts (multiplications/divisions, additions, ``sincos`` pairs, read from
 the kernels' printed bodies) and the kernels' share of an update (single/fd evaluates
-F = N (f_keep + hxhu_kept), the sweeps' kernels with the stage cache, kmax + 2 times per update).
+F = N (f_keep + hxhu_kept), the sweeps' kernels with the stage cache, kmax + 2 times per update;
+single/exact the kept directional kernels ``f_dir_kept``, ``hxhu_dir_kept`` kmax + 1 times).
 
     python benchmarks/bench_multibody.py --out benchmarks/results     # ~15 min on 2 cores
     python benchmarks/bench_multibody.py --systems 2 --duration 1     # one system, quick
@@ -33,7 +34,7 @@ import numpy as np
 
 SYSTEMS = {"1": (1, False), "2": (2, False), "3": (3, False), "2x2": (2, True)}
 KW = {"2x2": {"thrusters": 5, "wheel": "torque"}}
-KERNELS = ("f", "hxhu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir")
+KERNELS = ("f", "hxhu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir", "f_dir_kept", "hxhu_dir_kept")
 
 
 def _model(key):
@@ -54,7 +55,7 @@ def kernel_profile(prob) -> dict:
     dx, dz, dl = rng.normal(size=nx), rng.normal(size=nuc), rng.normal(size=nx)
     ox, oz, p = np.empty(nx), np.empty(nuc), prob.p_default
     f, hxhu, f_dir, hxhu_dir = pm.f, pm.hxhu, pm.f_dir, pm.hxhu_dir
-    f_keep, hxhu_kept = pm.f_keep, pm.hxhu_kept
+    f_keep, hxhu_kept, f_dir_kept, hxhu_dir_kept = pm.f_keep, pm.hxhu_kept, pm.f_dir_kept, pm.hxhu_dir_kept
     keep = np.zeros(pm.NK)
     f_keep(0.0, x, z, p, ox, keep)  # a stage cache of this point for hxhu_kept
 
@@ -72,8 +73,12 @@ def kernel_profile(prob) -> dict:
                 hxhu_kept(0.0, x, z, lm, p, keep, ox, oz)
             elif which == 4:
                 f_dir(0.0, x, z, p, 0.0, dx, dz, ox)
-            else:
+            elif which == 5:
                 hxhu_dir(0.0, x, z, lm, p, 0.0, dx, dz, dl, ox, oz)
+            elif which == 6:
+                f_dir_kept(0.0, x, z, p, 0.0, dx, dz, keep, ox)
+            else:
+                hxhu_dir_kept(0.0, x, z, lm, p, 0.0, dx, dz, dl, keep, ox, oz)
 
     out = {}
     K = 4000
@@ -214,6 +219,10 @@ def main(argv=None) -> int:
         row["speedup_fd"] = row["ipopt_us"] / row["cg_fd_us"]
         # the kernels' share of a single/fd update: kmax + 2 F evaluations of N (f_keep + hxhu_kept)
         row["kernel_share_fd"] = 7 * 50 * (row["f_keep_ns"] + row["hxhu_kept_ns"]) * 1e-3 / row["cg_fd_cpu_us"]
+        # and of a single/exact update: the prediction with the forcing sweep, then kmax product
+        # sweeps, each N stages of the kept directional kernels
+        dirk = row["f_dir_kept_ns"] + row["hxhu_dir_kept_ns"]
+        row["kernel_share_exact"] = 50 * (row["f_keep_ns"] + row["hxhu_kept_ns"] + 6 * dirk) * 1e-3 / row["cg_exact_cpu_us"]
         rows.append(row)
         print(row, flush=True)
 
@@ -269,17 +278,20 @@ def main(argv=None) -> int:
         "median of 7) and their operations (multiplications and divisions / additions and "
         "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
         "single/fd update = 7 F evaluations x N (f_keep + hxhu_kept, the sweeps' kernels with the "
-        "stage cache) / fd CPU us. In brackets after the "
+        "stage cache) / fd CPU us; of a single/exact update = N (f_keep + hxhu_kept + 6 (f_dir_kept + "
+        "hxhu_dir_kept)) / exact CPU us (the prediction with the forcing sweep, then kmax = 5 product "
+        "sweeps, on the stage cache). In brackets after the "
         "counts: the operations of the kernel's derived parameters (parameter-only work, computed "
         "once when p changes, not per call).",
         "",
-        "| system | " + " | ".join(f"{k} ns (ops)" for k in KERNELS) + " | kernels' share of an fd update |",
+        "| system | " + " | ".join(f"{k} ns (ops)" for k in KERNELS) + " | kernels' share of an fd / exact update |",
         "|---|" + "---|" * len(KERNELS) + "---|",
     ]
     for r in rows:
         cells = [f"{r[k + '_ns']:.0f} ({'/'.join(str(v) for v in r[k + '_ops'])} "
                  f"[{'/'.join(str(v) for v in r[k + '_pre_ops'])}])" for k in KERNELS]
-        lines.append(f"| {names[r['system']]} | " + " | ".join(cells) + f" | {100 * r['kernel_share_fd']:.0f} % |")
+        lines.append(f"| {names[r['system']]} | " + " | ".join(cells)
+                     + f" | {100 * r['kernel_share_fd']:.0f} % / {100 * r['kernel_share_exact']:.0f} % |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
