@@ -308,8 +308,9 @@ def krylov_single_exact(r, du, V, Hm, small, vecs, ws, T, t, U, X, LMD, K, p, D,
 
 @njit(cache=True, fastmath=FASTMATH, inline="always")
 def update_single_exact(t, x, U, dU, D, p, cfg, W, V, Hm, vecs, small, xs, X, LMD, K):
-    """Single shooting with exact directional derivatives: the continuation linearised by
-    :func:`linear.sweep_single_exact` (taken with the prediction, :func:`linear.store_and_sweep`), GMRES over every stage row ``(u, v, mu)``, warm-started
+    """Single shooting with exact directional derivatives: the continuation linearised by the
+    sensitivity sweeps (the forcing taken with the prediction, :func:`linear.store_and_sweep`;
+    the products :func:`linear.sweep_product`), GMRES over every stage row ``(u, v, mu)``, warm-started
     at the previous rate; ``X``, ``LMD`` are scratch (they follow from ``U``).
 
     Returns ``(||H_z||, Krylov vectors used, max |U(t + dt)|, max |lmd(t)|, min d2H/dv^2 at t,

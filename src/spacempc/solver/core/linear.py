@@ -116,7 +116,9 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, K, p, ws, dX, dL, out
 def sweep_single_exact(dz, dx0, s, Tdot, T, cu, zeta, t, U, X, LMD, K, p, ws, dX, dL, out):
     """:func:`sweep` without the residual terms (``cs = 0``): single shooting, where ``X`` and
     ``LMD`` follow from ``U``, and every product of GMRES (no forcing, so the residual terms
-    vanish in multiple shooting too)."""
+    vanish in multiple shooting too). The update calls its two specialisations,
+    :func:`store_and_sweep` (the forcing, with the prediction) and :func:`sweep_product`; this
+    general form is their reference in the tests."""
     FI, HXI, RU, tx = ws[0], ws[1], ws[2], ws[6]
     tx1, tx2 = tx[0], tx[1]
     N = FI.shape[0]

@@ -61,7 +61,9 @@ def F(U, x0, t, T, p, X, LMD, K, fbuf, out):
 @njit(cache=True, fastmath=FASTMATH)
 def F_store(U, x0, t, T, p, X, LMD, K, FI, HXI, out):
     """:func:`F`, also keeping ``f`` and ``H_x`` of every stage (``FI``, ``HXI``: ``(N, NX)``)
-    for the linearised sweeps."""
+    for the linearised sweeps. single/exact's update takes it in one pass with its forcing sweep
+    (:func:`linear.store_and_sweep`); this two-pass form is the reference the tests hold that
+    pass to."""
     N = U.shape[0] // NUC
     dtau = T / N
     for j in range(NX):
