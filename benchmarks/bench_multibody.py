@@ -13,7 +13,8 @@ generated kernels' cost per call (``time.thread_time`` over a compiled loop, med
 their operation counts (multiplications/divisions, additions, ``sincos`` pairs, read from
 the kernels' printed bodies) and the kernels' share of an update (single/fd evaluates
 F = N (f_keep + hxhu_kept), the sweeps' kernels with the stage cache, kmax + 2 times per update;
-single/exact the kept directional kernels ``f_dir_kept``, ``hxhu_dir_kept`` kmax + 1 times).
+single/exact the kept directional kernels ``f_dir_store`` (forcing) or ``f_dir_kept`` (products) and
+``hxhu_dir_kept``, kmax + 1 times).
 
     python benchmarks/bench_multibody.py --out benchmarks/results     # ~15 min on 2 cores
     python benchmarks/bench_multibody.py --systems 2 --duration 1     # one system, quick
@@ -34,7 +35,7 @@ import numpy as np
 
 SYSTEMS = {"1": (1, False), "2": (2, False), "3": (3, False), "2x2": (2, True)}
 KW = {"2x2": {"thrusters": 5, "wheel": "torque"}}
-KERNELS = ("f", "hxhu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir", "f_dir_kept", "hxhu_dir_kept")
+KERNELS = ("f", "hxhu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir", "f_dir_store", "f_dir_kept", "hxhu_dir_kept")
 
 
 def _model(key):
@@ -56,8 +57,10 @@ def kernel_profile(prob) -> dict:
     ox, oz, p = np.empty(nx), np.empty(nuc), prob.p_default
     f, hxhu, f_dir, hxhu_dir = pm.f, pm.hxhu, pm.f_dir, pm.hxhu_dir
     f_keep, hxhu_kept, f_dir_kept, hxhu_dir_kept = pm.f_keep, pm.hxhu_kept, pm.f_dir_kept, pm.hxhu_dir_kept
+    f_dir_store = pm.f_dir_store
     keep = np.zeros(pm.NK)
     f_keep(0.0, x, z, p, ox, keep)  # a stage cache of this point for hxhu_kept
+    f_dir_store(0.0, x, z, p, 0.0, dx, dz, keep, ox)  # and its residual Jacobian for f_dir_kept
 
     @njit
     def loop(which, K, x, z, lm, dx, dz, dl, ox, oz, p, keep):
@@ -76,6 +79,8 @@ def kernel_profile(prob) -> dict:
             elif which == 5:
                 hxhu_dir(0.0, x, z, lm, p, 0.0, dx, dz, dl, ox, oz)
             elif which == 6:
+                f_dir_store(0.0, x, z, p, 0.0, dx, dz, keep, ox)
+            elif which == 7:
                 f_dir_kept(0.0, x, z, p, 0.0, dx, dz, keep, ox)
             else:
                 hxhu_dir_kept(0.0, x, z, lm, p, 0.0, dx, dz, dl, keep, ox, oz)
@@ -222,7 +227,8 @@ def main(argv=None) -> int:
         # and of a single/exact update: the prediction with the forcing sweep, then kmax product
         # sweeps, each N stages of the kept directional kernels
         dirk = row["f_dir_kept_ns"] + row["hxhu_dir_kept_ns"]
-        row["kernel_share_exact"] = 50 * (row["f_keep_ns"] + row["hxhu_kept_ns"] + 6 * dirk) * 1e-3 / row["cg_exact_cpu_us"]
+        row["kernel_share_exact"] = 50 * (row["f_keep_ns"] + row["hxhu_kept_ns"] + row["f_dir_store_ns"] - row["f_dir_kept_ns"]
+                                          + 6 * dirk) * 1e-3 / row["cg_exact_cpu_us"]
         rows.append(row)
         print(row, flush=True)
 
@@ -278,9 +284,9 @@ def main(argv=None) -> int:
         "median of 7) and their operations (multiplications and divisions / additions and "
         "subtractions / `sincos` pairs, from the printed kernel bodies); kernels' share of a "
         "single/fd update = 7 F evaluations x N (f_keep + hxhu_kept, the sweeps' kernels with the "
-        "stage cache) / fd CPU us; of a single/exact update = N (f_keep + hxhu_kept + 6 (f_dir_kept + "
-        "hxhu_dir_kept)) / exact CPU us (the prediction with the forcing sweep, then kmax = 5 product "
-        "sweeps, on the stage cache). In brackets after the "
+        "stage cache) / fd CPU us; of a single/exact update = N (f_keep + hxhu_kept + f_dir_store + "
+        "hxhu_dir_kept + 5 (f_dir_kept + hxhu_dir_kept)) / exact CPU us (the prediction with the forcing "
+        "sweep, then kmax = 5 product sweeps, on the stage cache). In brackets after the "
         "counts: the operations of the kernel's derived parameters (parameter-only work, computed "
         "once when p changes, not per call).",
         "",

@@ -214,7 +214,7 @@ def test_planar_cooperative_kernels_all_go_to_llvm_ir():
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         src = codegen._derive(ocp).source
-    for name in ("f", "hxhu", "hu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir", "f_dir_kept", "hxhu_dir_kept",
+    for name in ("f", "hxhu", "hu", "f_keep", "hxhu_kept", "f_dir", "hxhu_dir", "f_dir_store", "f_dir_kept", "hxhu_dir_kept",
                  "hu_dirz"):
         assert f"_{name}_ir = ir_kernel(" in src
 

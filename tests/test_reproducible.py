@@ -145,7 +145,7 @@ def test_multibody_kernels_cold_and_warm_runs_are_bit_identical(tmp_path):
     exact, ke = _mb_run(tmp_path, cache, "exact", "exact")
     # the exact sweeps read the stage cache: their kernels load the factorisation, never
     # compiling the hxhu_dir that evaluates everything itself
-    assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["f_dir_kept", "hxhu_dir_kept"])
+    assert ke["at_import"] == FD_KERNELS and ke["after"] == sorted(FD_KERNELS + ["f_dir_kept", "f_dir_store", "hxhu_dir_kept"])
     assert (exact["status"] == "ok").all()
     # the exact controller follows the same loop (its derivatives are the fd ones' limit)
     assert np.abs(exact["s1b_x"] - cold["s1b_x"]).max() < 1e-3

@@ -32,11 +32,13 @@ The stage cache: in the single-shooting sweeps the backward sweep's ``H_x``, ``H
 the forward sweep's ``(t_i, x_i, u_i)``. ``f_keep`` stores ``L``, ``1/D``, ``a`` and the
 ``sin``/``cos`` pairs in a row ``keep``, each right after it is computed; ``hxhu_kept`` reads
 them at each use and evaluates neither ``M`` nor ``r``. The exact variants' sensitivity sweeps
-run at those same points (after ``F_store`` or multiple shooting's residuals): ``f_dir_kept``
-loads the factorisation, ``a`` and the pairs, solves only for ``da`` and stores it;
-``hxhu_dir_kept``, at the same stage and direction in the backward sweep, loads ``da`` too and
-solves only for the adjoint ``nu`` and ``dnu``. The row's ``NK`` values are named by
-``KEEP_NAMES``.
+run at those same points (after ``F_store`` or multiple shooting's residuals). The forcing
+sweep's ``f_dir_store`` loads the factorisation, ``a`` and the pairs, and stores the residual's
+Jacobian ``R_w = d(M a - r)/dw`` (at fixed ``a``, nonzero entries, the time column included)
+and ``da``; each GMRES product's ``f_dir_kept`` loads ``R_w`` too, so that ``dR = R_w dw`` is
+a sparse product; ``hxhu_dir_kept``, at the same stage and direction in the backward sweep,
+loads ``da`` and ``R_w`` and solves only for the adjoint ``nu`` and ``dnu``. The row's ``NK``
+values are named by ``KEEP_NAMES``.
 
 The large implicit kernels are compiled as separate functions (no ``inline="always"``): a call
 costs a few nanoseconds next to their hundreds, and inlining them into each solver loop that
@@ -1345,16 +1347,34 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     hz = [hh[w] for w in zs]
     fa = [[e.diff(aj) for aj in As] for e in fvec]
     Ha = [_add([lmd[k] * fa[k][j] for k in range(nx)]) for j in range(na)]
-    def directional(dW, dWA, dl):
+    # the residual's Jacobian at fixed a, entry by entry (the time column too): values of the
+    # point alone, which the exact variants' forcing sweep stores in the stage cache so that
+    # their GMRES products read them (dR = R_w dw, and the term dnu' R_w of d(Hh_w))
+    def Rt(i):
+        return trig.diff(_add([Mel(i, j) * As[j] for j in range(na)]) - r[i], ts)
+
+    R_entries = [(i, w, e) for i in range(na) for w in W + [ts] for e in [Rw(i, w) if w is not ts else Rt(i)]
+                 if e != 0]
+    R_syms = {(i, w): se.Symbol(f"_R{k}") for k, (i, w, _) in enumerate(R_entries)}
+
+    def R_kept(i, w):
+        return R_syms.get((i, w), zero)
+
+    def directional(dW, dWA, dl, R=None):
         """Pieces of the directional kernels along ``dW`` (``dWA``: with the accelerations'
         ``da``; ``dl``: the costates' direction, or None for none): ``-dR`` at fixed ``a``,
-        ``d(Hh_a)`` at fixed ``nu``, and ``w -> d(Hh_w)``."""
+        ``d(Hh_a)`` at fixed ``nu``, and ``w -> d(Hh_w)``; with ``R`` (``(i, w) ->`` an entry of
+        the residual's Jacobian) ``dR`` and the ``dnu`` terms are taken from it."""
         dM = {(i, j): jvp(M[i][j], dW) for i in range(na) for j in range(i + 1)}
 
         def dMel(i, j):
             return dM[(i, j) if i >= j else (j, i)]
 
-        minus_dR = [jvp(r[i], dW) - _add([dMel(i, j) * As[j] for j in range(na)]) for i in range(na)]
+        if R is None:
+            minus_dR = [jvp(r[i], dW) - _add([dMel(i, j) * As[j] for j in range(na)]) for i in range(na)]
+        else:
+            minus_dR = [-_add([R(i, w) * dw for w, dw in dW.items()]) for i in range(na)]
+        Rij = Rw if R is None else R
         Hha_dir = [_add([(dl[k] * fa[k][j] if dl is not None else zero) + lmd[k] * jvp(fa[k][j], dWA)
                          for k in range(nx)])
                    - _add([nus[i] * dMel(i, j) for i in range(na)]) for j in range(na)]
@@ -1366,7 +1386,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
                 if e != 0:
                     terms += ([dl[k] * e] if dl is not None else []) + [lmd[k] * jvp(e, dWA)]
             for i in range(na):
-                terms.append(-dns[i] * Rw(i, w))
+                terms.append(-dns[i] * Rij(i, w))
                 acc = [-jvp(gr[i].get(w, zero), dW)]
                 for j in range(na):
                     e = gMel(i, j, w)
@@ -1378,6 +1398,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         return minus_dR, Hha_dir, hh_dir
 
     minus_dR, Hha_dir, hh_dir = directional(dirW, dirWA, dls)
+    minus_dR_k, Hha_dir_k, hh_dir_k = directional(dirW, dirWA, dls, R_kept)
     f_dir = [jvp(e, dirWA) for e in fvec]
     hx_dir = [hh_dir(w) for w in xs]
     hz_dir = [hh_dir(w) for w in zs]
@@ -1399,6 +1420,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     sol_nu = (nus, Ha)
     sol_da = (das, minus_dR)
     sol_dn = (dns, Hha_dir)
+    sol_da_k = (das, minus_dR_k)
     body: list[str] = [SINCOS_SOURCE]
 
     def kernel(sig, solves, outputs, **cache):
@@ -1483,10 +1505,14 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     out_h = tg("hx", hx) + tg("hu", hz)
     out_fd = tg("out", f_dir)
     out_hd = tg("hx", hx_dir) + tg("hu", hz_dir)
-    pairs = sorted(K.pairs_read([sol_nu], out_h) | K.pairs_read([sol_da], out_fd) | K.pairs_read([sol_dn], out_hd))
+    out_hd_k = tg("hx", [hh_dir_k(w) for w in xs]) + tg("hu", [hh_dir_k(w) for w in zs])
+    pairs = sorted(K.pairs_read([sol_nu], out_h) | K.pairs_read([sol_da], out_fd + [(None, e) for *_, e in R_entries])
+                   | K.pairs_read([sol_nu, (dns, Hha_dir_k)], out_hd_k))
     layout = K.factor_names() + [str(a) for a in As] + pairs
     given = {nm: k for k, nm in enumerate(layout)}
     da_slots = {str(v): len(layout) + i for i, v in enumerate(das)}
+    R_slots = {str(R_syms[(i, w)]): len(layout) + na + k for k, (i, w, _) in enumerate(R_entries)}
+    out_R = [(f"keep[{R_slots[str(R_syms[(i, w)])]}]", e) for i, w, e in R_entries]
 
     def kept(sig, solves, outputs, loads, **cache):
         kernel(sig, solves, outputs, given=loads, **cache)
@@ -1497,9 +1523,12 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=layout, extra_trig=frozenset(pairs))
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], out_fd)
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn], out_hd)
-    kept("f_dir_kept(t, x, u, p, dt, dx, dz, keep, out)", [sol_da], out_fd, given, store=da_slots)
-    kept("hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)", [sol_nu, sol_dn], out_hd, given | da_slots)
-    layout = layout + list(da_slots)
+    # the forcing sweep's: also stores the residual's Jacobian; the products': reads it
+    kept("f_dir_store(t, x, u, p, dt, dx, dz, keep, out)", [sol_da], out_fd + out_R, given, store=da_slots)
+    kept("f_dir_kept(t, x, u, p, dt, dx, dz, keep, out)", [sol_da_k], out_fd, given | R_slots, store=da_slots)
+    kept("hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)", [sol_nu, (dns, Hha_dir_k)], out_hd_k,
+         given | da_slots | R_slots)
+    layout = layout + list(da_slots) + list(R_slots)
     kernel("hu_dirz(t, x, u, lmd, p, dz, hu)", [sol_a, sol_nu, (das, minus_dRz), (dns, Hha_dirz)], tg("hu", hz_dirz))
     plain("phix_dir(t, x, p, dt, dx, out)", tg("out", phix_dir))
     plain("g_ineq(t, x, u, p, out)", tg("out", g_ineq))

@@ -35,9 +35,11 @@ dl, hx, hu)``                               along ``(dt, dx, dz, dl)``
 Implicit problems add ``f_keep(t, x, u, p, out, keep)`` and ``hxhu_kept(t, x, u, lmd, p, keep,
 hx, hu)`` and the size ``NK``: the stage cache of the single-shooting sweeps (``f`` that leaves
 the stage's factorisation, accelerations and ``sin``/``cos`` pairs in ``keep``, and ``hxhu``
-that reads them; see :mod:`spacempc.solver.core.shooting`); and ``f_dir_kept(t, x, u, p, dt,
-dx, dz, keep, out)`` and ``hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)``, the
-directional kernels on that cache (the exact sensitivity sweeps, :mod:`spacempc.solver.core.linear`).
+that reads them; see :mod:`spacempc.solver.core.shooting`); and ``f_dir_store``,
+``f_dir_kept(t, x, u, p, dt, dx, dz, keep, out)`` and ``hxhu_dir_kept(t, x, u, lmd, p, dt, dx,
+dz, dl, keep, hx, hu)``, the directional kernels on that cache (the exact sensitivity sweeps:
+the forcing sweep stores the residual's Jacobian, the products read it;
+:mod:`spacempc.solver.core.linear`).
 
 An output array never overlaps an input of the same call (no kernel works in place).
 

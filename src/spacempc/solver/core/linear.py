@@ -19,10 +19,13 @@ independent ``X``, ``LMD`` (:mod:`multiple`).
 
 The sweeps run at points whose stage cache ``K`` (:mod:`shooting`) is already filled: by
 ``F_store`` in single shooting, by the residuals in multiple shooting. Implicit models then call
-``f_dir_kept`` and ``hxhu_dir_kept``, which load each stage's factorisation of the mass matrix,
-accelerations and ``sin``/``cos`` pairs instead of computing them (the forward sweep leaves the
-accelerations' direction ``da`` for the backward one); explicit models (``NK = 0``)
-call ``f_dir`` and ``hxhu_dir``. The finite-difference variants need none of this:
+kernels that load each stage's factorisation of the mass matrix, accelerations and
+``sin``/``cos`` pairs instead of computing them: the forcing sweeps (:func:`sweep`,
+:func:`sweep_single_exact`, :func:`store_and_sweep`) call ``f_dir_store``, which also stores
+the stage's residual Jacobian ``R_w``, and the GMRES products (:func:`sweep_product`)
+``f_dir_kept``, which reads it; both leave the accelerations' direction ``da`` for
+``hxhu_dir_kept`` in the backward half. So a product must follow a forcing sweep at the same
+point. Explicit models (``NK = 0``) call ``f_dir`` and ``hxhu_dir``. The finite-difference variants need none of this:
 they difference ``F`` or ``G`` as a whole.
 """
 
@@ -38,8 +41,12 @@ from .views import mat, row, seg
 NK = getattr(_problem, "NK", 0)
 
 if NK > 0:
-    from .problem import f_dir_kept, hxhu_dir_kept
+    from .problem import f_dir_kept, f_dir_store, hxhu_dir_kept
 else:  # explicit dynamics: nothing to load
+
+    @njit(cache=True, fastmath=FASTMATH, inline="always")
+    def f_dir_store(t, x, u, p, dt, dx, dz, keep, out):
+        f_dir(t, x, u, p, dt, dx, dz, out)
 
     @njit(cache=True, fastmath=FASTMATH, inline="always")
     def f_dir_kept(t, x, u, p, dt, dx, dz, keep, out):
@@ -95,7 +102,7 @@ def sweep(dz, dx0, s, Tdot, T, cu, cs, zeta, t, U, X, LMD, K, p, ws, dX, dL, out
         dX[0, j] = dx0[j]
     for i in range(N):
         tdot = s * (1.0 + i * Tdot / N)
-        f_dir_kept(t + i * dtau, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), seg(dz, i * NUC, NUC), row(K, i),
+        f_dir_store(t + i * dtau, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), seg(dz, i * NUC, NUC), row(K, i),
                    tx1)
         for j in range(NX):
             dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j] + czs * RX[i, j]
@@ -129,7 +136,7 @@ def sweep_single_exact(dz, dx0, s, Tdot, T, cu, zeta, t, U, X, LMD, K, p, ws, dX
     for i in range(N):
         ti = t + i * dtau
         tdot = s * (1.0 + i * Tdot / N)
-        f_dir_kept(ti, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), seg(dz, i * NUC, NUC), row(K, i), tx1)
+        f_dir_store(ti, row(X, i), seg(U, i * NUC, NUC), p, tdot, row(dX, i), seg(dz, i * NUC, NUC), row(K, i), tx1)
         for j in range(NX):
             dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * FI[i, j]
     phix_dir(t + T, row(X, N), p, s * (1.0 + Tdot), row(dX, N), row(dL, N))
@@ -167,7 +174,7 @@ def store_and_sweep(dz, dx0, Tdot, T, zeta, t, x0, U, X, LMD, K, p, ws, dX, dL, 
         tdot = 1.0 + i * Tdot / N
         xi, ui, ki = row(X, i), seg(U, i * NUC, NUC), row(K, i)
         f_keep(ti, xi, ui, p, fi, ki)
-        f_dir_kept(ti, xi, ui, p, tdot, row(dX, i), seg(dz, i * NUC, NUC), ki, tx1)
+        f_dir_store(ti, xi, ui, p, tdot, row(dX, i), seg(dz, i * NUC, NUC), ki, tx1)
         for j in range(NX):
             X[i + 1, j] = X[i, j] + dtau * fi[j]
             dX[i + 1, j] = dX[i, j] + dtau * tx1[j] + ddtau * fi[j]
