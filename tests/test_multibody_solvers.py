@@ -169,6 +169,38 @@ def test_exact_sweeps_on_the_stage_cache_equal_central_differences_of_F(model, p
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
+def test_kept_directional_kernels_on_a_grasped_body_in_orbit():
+    """The stage-cache directional kernels on a model with every element the 2-link servicer
+    lacks (a grasped body, Hill terms, a spinning wheel, joint stiffness and damping): after
+    ``f_keep`` and ``hxhu_kept``, the forcing sweep's ``f_dir_store`` and then two products'
+    ``f_dir_kept`` (each followed by ``hxhu_dir_kept``) equal the self-contained kernels."""
+    from spacempc.multibody.examples import servicer_system
+
+    s = servicer_system(2, orbit=True, wheel="spin", joint_damping=0.5, joint_stiffness=2.0, with_body=True,
+                        name="kept_orbit_spin")
+    m = s.build()
+    m.tracking_cost(x_target=[0.0] * m.ocp.nx, Q=[1.0] * m.ocp.nx, R=[0.1] * len(m.u), g1=1e-2)
+    prob = smp.compile_ocp(m.ocp)
+    pm, nx, nuc, p = prob.problem, prob.nx, prob.nuc, prob.p_default
+    rng = np.random.default_rng(7)
+    x, z, lm = rng.normal(size=nx) * 0.5, rng.normal(size=nuc), rng.normal(size=nx)
+    keep, o, hx, hu = np.full(pm.NK, np.nan), np.zeros(nx), np.zeros(nx), np.zeros(nuc)
+    pm.f_keep(0.3, x, z, p, o, keep)
+    pm.hxhu_kept(0.3, x, z, lm, p, keep, hx, hu)
+    for f_dir_k in (pm.f_dir_store, pm.f_dir_kept, pm.f_dir_kept):
+        dt, dx, dz, dl = rng.normal(), rng.normal(size=nx), rng.normal(size=nuc), rng.normal(size=nx)
+        ref, got = np.zeros(nx), np.zeros(nx)
+        prob.f_dir(0.3, x, z, p, dt, dx, dz, ref)
+        f_dir_k(0.3, x, z, p, dt, dx, dz, keep, got)
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        hx_r, hu_r, hx_g, hu_g = np.zeros(nx), np.zeros(nuc), np.zeros(nx), np.zeros(nuc)
+        prob.hxhu_dir(0.3, x, z, lm, p, dt, dx, dz, dl, hx_r, hu_r)
+        pm.hxhu_dir_kept(0.3, x, z, lm, p, dt, dx, dz, dl, keep, hx_g, hu_g)
+        np.testing.assert_allclose(hx_g, hx_r, rtol=1e-12, atol=1e-12 * np.abs(hx_r).max())
+        np.testing.assert_allclose(hu_g, hu_r, rtol=1e-12, atol=1e-12 * np.abs(hu_r).max())
+    assert np.all(np.isfinite(keep))
+
+
 def _hu_dir(prob, x, z, lm, p, dz):
     hx, hu = np.zeros(prob.nx), np.zeros(prob.nuc)
     prob.hxhu_dir(0.0, x, z, lm, p, 0.0, np.zeros(prob.nx), dz, np.zeros(prob.nx), hx, hu)
