@@ -1061,7 +1061,7 @@ class _Kernel:
         return [f"_L{i}_{j}" for j in range(n) for i in range(j + 1, n) if nz[i][j]] + [f"_iD{j}" for j in range(n)]
 
     def body(self, solves, outputs, ind="    ", lift: "_Lift | None" = None, given: dict | None = None,
-             store: list | None = None, extra_trig: frozenset = frozenset()):
+             store: dict | None = None, extra_trig: frozenset = frozenset()):
         """Lines of a kernel: ``solves`` is ``[(out_symbols, rhs_exprs), ...]`` in order (the
         first one is ``a = M^-1 r``), ``outputs`` ``[(target, expr), ...]`` after the last.
         With ``lift``, parameter-only subexpressions become derived parameters: the lines
@@ -1072,8 +1072,8 @@ class _Kernel:
         are loaded from ``keep[slot]`` instead of computed (``M`` is then not evaluated);
         together with every (non-parameter) ``sin``/``cos`` pair that the kernel reads, in
         the slots after them; :attr:`loaded` lists the names of all slots in order. ``store``
-        lists names whose values the kernel writes into ``keep`` (in that order; or
-        ``{name: slot}``) and ``extra_trig`` the pairs it computes for them beyond its own."""
+        maps the names whose values the kernel writes into ``keep`` to their slots and
+        ``extra_trig`` names the pairs it computes for them beyond its own."""
         n = self.n
         self.pre = ([], [])
         level: dict = {}
@@ -1136,7 +1136,7 @@ class _Kernel:
             lines = [pat.sub(lambda m: f"keep[{loads[m.group(1)]}]", ln) for ln in lines]
         if store:
             # each value stored right after the line that computes it (none stays live to the end)
-            slot = dict(store) if isinstance(store, dict) else {nm: k for k, nm in enumerate(store)}
+            slot = dict(store)
             out: list[str] = []
             for ln in lines:
                 out.append(ln)
@@ -1353,8 +1353,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     def Rt(i):
         return trig.diff(_add([Mel(i, j) * As[j] for j in range(na)]) - r[i], ts)
 
-    R_entries = [(i, w, e) for i in range(na) for w in W + [ts] for e in [Rw(i, w) if w is not ts else Rt(i)]
-                 if e != 0]
+    R_entries = [(i, w, e) for i in range(na) for w in W + [ts] if (e := Rt(i) if w is ts else Rw(i, w)) != 0]
     R_syms = {(i, w): se.Symbol(f"_R{k}") for k, (i, w, _) in enumerate(R_entries)}
 
     def R_kept(i, w):
@@ -1398,7 +1397,7 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
         return minus_dR, Hha_dir, hh_dir
 
     minus_dR, Hha_dir, hh_dir = directional(dirW, dirWA, dls)
-    minus_dR_k, Hha_dir_k, hh_dir_k = directional(dirW, dirWA, dls, R_kept)
+    minus_dR_k, _, hh_dir_k = directional(dirW, dirWA, dls, R_kept)  # d(Hh_a) does not read R
     f_dir = [jvp(e, dirWA) for e in fvec]
     hx_dir = [hh_dir(w) for w in xs]
     hz_dir = [hh_dir(w) for w in zs]
@@ -1497,9 +1496,10 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     # the stage cache of the sweeps (solver.core.shooting, solver.core.linear): the forward
     # sweep's f_keep leaves the factorisation of M, the accelerations and the sin/cos pairs of
     # each stage in a row of keep; hxhu_kept, at the same (t, x, u) in the backward sweep, loads
-    # them. The exact variants' sensitivity sweeps run at those same points: f_dir_kept loads
-    # them too and leaves da (along its direction), which hxhu_dir_kept, at the same stage and
-    # direction in the backward sweep, loads as well. hxhu_dir_kept solves for the adjoint nu
+    # them. The exact variants' sensitivity sweeps run at those same points: the forcing
+    # sweep's f_dir_store loads them too and leaves da (along its direction) and the residual's
+    # Jacobian R_w; a product's f_dir_kept reads R_w as well; hxhu_dir_kept, at the same stage and
+    # direction in the backward sweep, loads all of it. hxhu_dir_kept solves for the adjoint nu
     # itself (one solve): stored by hxhu_kept, its extra use blocked the fusion of multiply-adds
     # there, and so changed the last bits of the fd variants
     out_h = tg("hx", hx) + tg("hu", hz)
@@ -1507,12 +1507,12 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
     out_hd = tg("hx", hx_dir) + tg("hu", hz_dir)
     out_hd_k = tg("hx", [hh_dir_k(w) for w in xs]) + tg("hu", [hh_dir_k(w) for w in zs])
     pairs = sorted(K.pairs_read([sol_nu], out_h) | K.pairs_read([sol_da], out_fd + [(None, e) for *_, e in R_entries])
-                   | K.pairs_read([sol_nu, (dns, Hha_dir_k)], out_hd_k))
+                   | K.pairs_read([sol_nu, sol_dn], out_hd_k))
     layout = K.factor_names() + [str(a) for a in As] + pairs
     given = {nm: k for k, nm in enumerate(layout)}
     da_slots = {str(v): len(layout) + i for i, v in enumerate(das)}
-    R_slots = {str(R_syms[(i, w)]): len(layout) + na + k for k, (i, w, _) in enumerate(R_entries)}
-    out_R = [(f"keep[{R_slots[str(R_syms[(i, w)])]}]", e) for i, w, e in R_entries]
+    R_slots = {f"_R{k}": len(layout) + na + k for k in range(len(R_entries))}
+    out_R = [(f"keep[{len(layout) + na + k}]", e) for k, (*_, e) in enumerate(R_entries)]
 
     def kept(sig, solves, outputs, loads, **cache):
         kernel(sig, solves, outputs, given=loads, **cache)
@@ -1520,13 +1520,13 @@ def derive_implicit(ocp, head, lines_for=None, vec=None, mat=None) -> str:
             raise RuntimeError(f"stage cache: {sig} reads {sorted(set(K.loaded) - set(loads))} outside its layout")
 
     kept("hxhu_kept(t, x, u, lmd, p, keep, hx, hu)", [sol_nu], out_h, given)
-    kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=layout, extra_trig=frozenset(pairs))
+    kernel("f_keep(t, x, u, p, out, keep)", [sol_a], tg("out", fvec), store=given, extra_trig=frozenset(pairs))
     kernel("f_dir(t, x, u, p, dt, dx, dz, out)", [sol_a, sol_da], out_fd)
     kernel("hxhu_dir(t, x, u, lmd, p, dt, dx, dz, dl, hx, hu)", [sol_a, sol_nu, sol_da, sol_dn], out_hd)
     # the forcing sweep's: also stores the residual's Jacobian; the products': reads it
     kept("f_dir_store(t, x, u, p, dt, dx, dz, keep, out)", [sol_da], out_fd + out_R, given, store=da_slots)
     kept("f_dir_kept(t, x, u, p, dt, dx, dz, keep, out)", [sol_da_k], out_fd, given | R_slots, store=da_slots)
-    kept("hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)", [sol_nu, (dns, Hha_dir_k)], out_hd_k,
+    kept("hxhu_dir_kept(t, x, u, lmd, p, dt, dx, dz, dl, keep, hx, hu)", [sol_nu, sol_dn], out_hd_k,
          given | da_slots | R_slots)
     layout = layout + list(da_slots) + list(R_slots)
     kernel("hu_dirz(t, x, u, lmd, p, dz, hu)", [sol_a, sol_nu, (das, minus_dRz), (dns, Hha_dirz)], tg("hu", hz_dirz))
