@@ -45,6 +45,24 @@ def _model(key):
     return servicer_ocp(n_links, two=two, **KW.get(key, {}))
 
 
+def start(key, m) -> tuple[np.ndarray, dict]:
+    """Initial state and parameter overrides of a system's closed loop. One servicer: x = 0
+    toward the base target (1 m, 0.5 m, 0.2 rad), as the OCP's defaults say. Two servicers:
+    from the assembled rest state (first base at the origin, arms straight; grasps unloaded,
+    :meth:`MultibodyModel.rest_state`) to the same assembly with the first base at that target
+    (every body's pose targeted), the keep-out disc moved off the arm tip's path; from x = 0
+    the grasps would start stretched by metres and the loop diverges."""
+    if not SYSTEMS[key][1]:
+        return np.zeros(m.ocp.nx), {}
+    names = [str(q) for q in m.q]
+    joints = {n: 0.0 for n in names if n.endswith("_q")}
+    x0 = m.rest_state(fix={"s1b_x": 0.0, "s1b_y": 0.0, "s1b_th": 0.0, **joints})
+    xf = m.rest_state(fix={"s1b_x": 1.0, "s1b_y": 0.5, "s1b_th": 0.2, **joints}, guess=x0)
+    params = {f"xf{i + 1}": float(v) for i, v in enumerate(xf)}
+    params.update(obs_x=2.0, obs_y=1.2)
+    return x0, params
+
+
 def kernel_profile(prob) -> dict:
     """ns per call of the big kernels and their operation counts."""
     from numba import njit
@@ -143,12 +161,12 @@ def first_run(key: str) -> tuple[tuple[float, float], tuple[float, float]]:
     return out[0], out[1]
 
 
-def closed_loop(ctrl, prob, duration_s):
+def closed_loop(ctrl, prob, duration_s, x0, params):
     from spacempc.sim.actuators import Ideal
     from spacempc.sim.plant import RK4Plant
     from spacempc.sim.simulate import simulate
 
-    res = simulate(ctrl, RK4Plant(prob), Ideal(), np.zeros(prob.nx), duration_s)
+    res = simulate(ctrl, RK4Plant(prob, params), Ideal(), x0, duration_s)
     return res
 
 
@@ -191,13 +209,15 @@ def main(argv=None) -> int:
         hor = smp.Horizon(2.0, 1.0)
         smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5)).init(0.0, np.zeros(prob.nx))
         in_process_s = time.perf_counter() - tic
+        x0, params = start(key, m)
+        p = prob.params(params)
         row = {"system": key, "nq": len(m.q), "nx": m.ocp.nx, "nu": m.ocp.nu, "ng": m.ocp.ng,
                "nuc": m.ocp.nuc, "first_run_s": fr, "cached_s": cached,
                "in_process_s": in_process_s, "derive_s": prob.derive_s}
         row.update(kernel_profile(prob))
         for variant in ("fd", "exact"):
-            c = smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5, derivatives=variant))
-            res = closed_loop(c, prob, args.duration)
+            c = smp.CGMRES(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5, derivatives=variant), params)
+            res = closed_loop(c, prob, args.duration, x0, params)
             ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
             row[f"cg_{variant}_us"] = 1e6 * float(np.median(ut))
             row[f"cg_{variant}_p90_us"] = 1e6 * float(np.percentile(ut, 90))
@@ -210,14 +230,14 @@ def main(argv=None) -> int:
             for xk, uk in zip(res.x, res.u):
                 z = np.zeros(prob.nuc)
                 z[: prob.nu] = uk
-                prob.g_ineq(0.0, xk, z, prob.p_default, g)
+                prob.g_ineq(0.0, xk, z, p, g)
                 worst = max(worst, float(g.max()))
             row[f"cg_{variant}_gmax"] = worst
         if key in args.no_ipopt:
             row["ipopt_us"] = row["ipopt_cpu_us"] = float("nan")
         else:
-            ip = IpoptNMPC(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5))
-            res = closed_loop(ip, prob, args.ipopt_duration)
+            ip = IpoptNMPC(prob, hor, smp.SolverSettings(dt=0.01, N=50, kmax=5), params)
+            res = closed_loop(ip, prob, args.ipopt_duration, x0, params)
             ut = res.update_time_s if hasattr(res, "update_time_s") else np.array(res.update_time)
             row["ipopt_us"] = 1e6 * float(np.median(ut[1:]))
             row["ipopt_cpu_us"] = cpu_update_us(ip, res, n=5)
@@ -246,7 +266,9 @@ def main(argv=None) -> int:
         f"- N = 50, kmax = 5, dt = 0.01 s, T(t) = 2 s (1 - exp(-t)); C/GMRES single shooting; closed loop "
         f"{args.duration} s (IPOPT {args.ipopt_duration} s) with ideal actuators from x = 0 toward the "
         "base target (1 m, 0.5 m, 0.2 rad); inequalities: base speed <= 0.08 m/s, |q1| <= 1.2 rad, "
-        "arm tip outside a 0.4 m disc",
+        "arm tip outside a 0.4 m disc; two servicers: from the assembled rest state (grasps "
+        "unloaded, `MultibodyModel.rest_state`) to the same assembly with the first base at that "
+        "target, the disc moved off the tip's path",
         "- first run: a fresh subprocess with an empty kernel cache: import, build the model, derive, "
         "generate, compile, init (zero-horizon Newton, warm-up) and one update, wall-clock and CPU "
         "(user + system) seconds; cached: the same in "

@@ -166,3 +166,48 @@ def test_torque_bounds_as_barriers():
         servicer_system(1).build(torque_bounds="penalty")
     with pytest.raises(ValueError, match="torque_barrier_width"):
         servicer_system(1).build(torque_bounds="barrier", torque_barrier_width=-1.0)
+
+
+def test_rest_state_unloads_every_spring():
+    """``MultibodyModel.rest_state``: two servicers grasping a body, the first base and the joint
+    angles fixed. At the result no generalised force acts with the inputs off (``Q - C = 0``,
+    so ``q'' = 0``), and moving the fixed base by a rigid motion moves the whole assembly by
+    the same motion (an independent answer: the grasps only see relative poses)."""
+    import numpy as np
+
+    from spacempc.multibody.examples import servicer_ocp
+
+    m = servicer_ocp(2, two=True, thrusters=5, wheel="torque")
+    ocp = m.ocp
+    names = [str(q) for q in m.q]
+    joints = {n: 0.0 for n in names if "_q" in n}
+    x0 = m.rest_state(fix={"s1b_x": 0.0, "s1b_y": 0.0, "s1b_th": 0.0, **joints})
+    assert x0.shape == (ocp.nx,) and np.all(x0[len(names):] == 0)
+    force = sp.lambdify([ocp.x, ocp.u, ocp.p], list(m.Q - m.C))
+    assert np.abs(force(x0, np.zeros(ocp.nu), ocp.param_defaults)).max() < 1e-9
+    th, d = 0.2, np.array([1.0, 0.5])
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    x1 = m.rest_state(fix={"s1b_x": d[0], "s1b_y": d[1], "s1b_th": th, **joints}, guess=x0)
+    for b in ("tgt", "s2b"):
+        i = names.index(f"{b}_x")
+        assert np.allclose(x1[i:i + 2], R @ x0[i:i + 2] + d, atol=1e-9)
+        assert x1[i + 2] == pytest.approx(x0[i + 2] + th, abs=1e-9)
+    # every coordinate held where the grasps are stretched: no rest state, and the error says why
+    with pytest.raises(ValueError, match="springs still push"):
+        m.rest_state(fix={n: 0.0 for n in names})
+    with pytest.raises(ValueError, match="no coordinate 'nope'"):
+        m.rest_state(fix={"nope": 1.0})
+    with pytest.raises(ValueError, match="needs 13 coordinates"):
+        m.rest_state(guess=[0.0, 1.0])
+
+
+def test_rest_state_unloads_joint_springs():
+    """Joint stiffness alone (one servicer, no grasp): only the base fixed, the joints come to
+    their springs' rest angle 0 from a bent guess."""
+    import numpy as np
+
+    from spacempc.multibody.examples import servicer_ocp
+
+    m = servicer_ocp(2, joint_stiffness=5.0)
+    x = m.rest_state(fix={"s1b_x": 0.0, "s1b_y": 0.0, "s1b_th": 0.0}, guess=[0, 0, 0, 0.7, -0.4])
+    assert np.allclose(x, 0.0, atol=1e-9)

@@ -252,6 +252,8 @@ class MultibodyModel:
         Kinetic + spring potential energy (J; the orbit's effective potential is not included)
         and ``(p_x, p_y, L_z)``: linear momentum (kg m/s) and angular momentum about the origin
         of ``N`` (kg m^2/s).
+    potential : sympy.Expr
+        The springs' potential energy ``V(q)`` (J): grasps and joint stiffness.
     """
 
     ocp: OCP
@@ -266,6 +268,7 @@ class MultibodyModel:
     momentum: tuple
     mass_centres: dict
     _frames: dict = field(default_factory=dict, repr=False)
+    potential: sp.Expr | None = field(default=None, repr=False)
 
     def position(self, body: str, at_m=(0.0, 0.0)) -> sp.Matrix:
         """``(X, Y)`` (m, in ``N``) of the point ``at_m`` (body frame, m) of ``body`` (its name),
@@ -285,6 +288,102 @@ class MultibodyModel:
     def numeric(self, expr):
         """``fun(x, p)`` evaluating ``expr`` (of states and parameters) with NumPy (lambdify)."""
         return sp.lambdify([self.ocp.x, self.ocp.p], expr, "numpy")
+
+    def rest_state(self, fix: dict | None = None, guess=None, params: dict | None = None,
+                   tol_N: float = 1e-6):
+        """An assembled state at rest: every spring (grasps, joint stiffness) unloaded.
+
+        The coordinates named in ``fix`` keep their values; the others minimise the springs'
+        potential ``V(q)`` (:attr:`potential`) by Newton's method with
+        its generated gradient and Hessian, from ``guess``; every rate is zero. At the result
+        no spring pushes any coordinate, fixed or free, so with no inputs and ``n = 0`` the
+        state stays where it is (``q'' = 0``). Use it for initial states and targets that do
+        not start with stretched grasps.
+
+        Parameters
+        ----------
+        fix : dict of str to float, optional
+            Coordinate name (``str(q)``, e.g. ``"s1b_x"``) to value (m or rad).
+        guess : array_like, optional
+            Starting coordinates ``q`` (``nq``) or a whole state ``x`` (``2 nq``); zeros by
+            default.
+        params : dict, optional
+            Parameter overrides by name (stiffness, points, ...); the defaults otherwise.
+        tol_N : float
+            Largest generalised spring force (N or N m) accepted at the result.
+
+        Returns
+        -------
+        ndarray, shape (nx,)
+            ``x = (q, 0)``.
+
+        Raises
+        ------
+        ValueError
+            An unknown coordinate in ``fix``, a ``guess`` of the wrong length, or no unloaded
+            configuration near ``guess`` with these fixed values (the largest generalised
+            spring force is named).
+
+        Examples
+        --------
+        >>> from spacempc.multibody.examples import servicer_ocp
+        >>> m = servicer_ocp(1, with_body=True)   # a base, one 1 m link, a grasped body
+        >>> x0 = m.rest_state(fix={"s1b_x": 0.0, "s1b_y": 0.0, "s1b_th": 0.0, "s1l1_q": 0.0})
+        >>> [round(float(v), 9) + 0.0 for v in x0[4:7]]   # the body: 1 m beyond the tip
+        [2.5, 0.1, 0.0]
+        """
+        import numpy as np
+        from scipy.optimize import minimize
+
+        names = [str(q) for q in self.q]
+        nq = len(names)
+        fix = dict(fix or {})
+        for k in fix:
+            if k not in names:
+                raise ValueError(f"rest_state: fix names no coordinate {k!r} (coordinates: {', '.join(names)})")
+        try:
+            q0 = np.zeros(nq) if guess is None else np.array(guess, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise TypeError(f"rest_state: guess must be numbers, got {guess!r}") from None
+        if q0.size not in (nq, 2 * nq):
+            raise ValueError(f"rest_state: guess needs {nq} coordinates (or a {2 * nq}-state), got {q0.size}")
+        q0 = q0[:nq].copy()
+        for k, v in fix.items():
+            q0[names.index(k)] = float(v)
+        if not np.all(np.isfinite(q0)):
+            raise ValueError("rest_state: guess and fix must be finite")
+        p = self.ocp.param_defaults
+        pnames = self.ocp.param_names
+        for k, v in (params or {}).items():
+            if k not in pnames:
+                raise ValueError(f"rest_state: params names no parameter {k!r}")
+            p[pnames.index(k)] = float(v)
+        V = self.potential if self.potential is not None else self.energy.subs({qd: 0 for qd in self.qd})
+        grad = [sp.diff(V, q) for q in self.q]
+        free = [i for i in range(nq) if names[i] not in fix]
+        hess = [[sp.diff(grad[i], self.q[j]) for j in free] for i in free]
+        args = [list(self.q), list(self.ocp.p)]
+        fV, fg, fH = (sp.lambdify(args, e, "numpy", cse=True) for e in (V, grad, hess))
+
+        def full(z):
+            q = q0.copy()
+            q[free] = z
+            return q
+
+        if free:
+            sol = minimize(lambda z: float(fV(full(z), p)),
+                           q0[free], jac=lambda z: np.asarray(fg(full(z), p), dtype=float)[free],
+                           hess=lambda z: np.asarray(fH(full(z), p), dtype=float).reshape(len(free), len(free)),
+                           method="trust-exact", options={"gtol": 1e-12, "maxiter": 500})
+            q = full(sol.x)
+        else:
+            q = q0
+        g = np.asarray(fg(q, p), dtype=float)
+        worst = int(np.argmax(np.abs(g)))
+        if not np.all(np.isfinite(g)) or abs(g[worst]) > tol_N:
+            raise ValueError(f"rest_state: no unloaded configuration found near the guess with {sorted(fix)} "
+                             f"fixed: the springs still push {names[worst]} with {g[worst]:.3g} (N or N m)")
+        return np.concatenate([q, np.zeros(nq)])
 
     def tracking_cost(self, x_target, Q, R, *, g1: float = 1.0, r_dummy=None, S_f=None, extra=0) -> None:
         """The paper's cost (SPEC §4) with every weight and the target as parameters:
@@ -696,4 +795,4 @@ class PlanarSystem:
         ocp.validate()
         frames = {b.name: (origins[b.name], phis[b.name]) for b in self.bodies}
         ocp.multibody = self  # the system it came from: what plant.kind = "mujoco" builds
-        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, frames)
+        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, frames, potential=V)
