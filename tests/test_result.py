@@ -251,6 +251,47 @@ def test_plots_and_save_figures(tmp_path):
     assert matplotlib.get_backend() == backend  # no global backend switch
 
 
+def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypatch):
+    """``save_figures(workers=2)``: a forked child draws every other figure; the files are the
+    bytes that one process writes. A child that fails leaves its figures to this process."""
+    import os
+
+    import spacempc.io
+    from spacempc import plotting
+
+    r = rigid_like()
+    r.meta.update({"x_target": [10.0, 0.0], "deadband_N": 5.0, "scenario": "hand-made"})
+    one = plotting.save_figures(r, tmp_path / "one", workers=1)
+    forks, real_fork = [], os.fork
+
+    def fork():
+        pid = real_fork()
+        if pid:
+            forks.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", fork)
+    two = plotting.save_figures(r, tmp_path / "two", workers=2)
+    assert len(forks) == 1  # the child drew its share
+    assert [p.name for p in two] == [p.name for p in one]
+    assert [p.read_bytes() for p in two] == [p.read_bytes() for p in one]
+    parent, real_write = os.getpid(), spacempc.io.atomic_write
+
+    def fails_in_the_child(path, data, **kw):
+        if os.getpid() != parent:
+            raise RuntimeError("the child fails")
+        return real_write(path, data, **kw)
+
+    monkeypatch.setattr(spacempc.io, "atomic_write", fails_in_the_child)
+    three = plotting.save_figures(r, tmp_path / "three", workers=2)
+    assert len(forks) == 2
+    assert [p.read_bytes() for p in three] == [p.read_bytes() for p in one]
+    assert sorted(q.name for q in (tmp_path / "three").iterdir()) == sorted(p.name for p in one)  # no leftovers
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="workers"):
+            plotting.save_figures(r, tmp_path / "bad", workers=bad)
+
+
 def test_plotting_never_imports_pyplot(tmp_path):
     import subprocess
     import sys

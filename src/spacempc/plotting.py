@@ -25,6 +25,8 @@ Examples
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -221,7 +223,7 @@ def make_figures(result, which: Sequence[str] | None = None) -> dict[str, Figure
 
 
 def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None = None,
-                 dpi: int = 150) -> list[Path]:
+                 dpi: int = 150, workers: int | None = None) -> list[Path]:
     """Draw and save one PNG per figure: ``out_dir/<prefix><name>.png``.
 
     Parameters
@@ -235,6 +237,13 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
         Subset of :data:`FIGURES`.
     dpi : int
         Resolution (dots per inch).
+    workers : int, optional
+        Processes that draw (default: 2 where the machine has two cores or more, else 1).
+        Drawing is most of the time a run spends on its figures (matplotlib's layout and text,
+        in Python); with 2, a forked child draws every other figure while this process draws
+        the rest. The files are the same bytes either way. The child is used only on POSIX
+        and only while this process runs no other thread (a fork is safe then); if it fails,
+        this process draws its figures itself.
 
     Returns
     -------
@@ -243,12 +252,40 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
     """
     from spacempc.io import atomic_write
 
+    if workers is None:
+        workers = 2 if (os.cpu_count() or 1) >= 2 else 1
+    elif isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: expected a positive integer, got {workers!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, fig in make_figures(result, which).items():
-        paths.append(atomic_write(out / f"{prefix}{name}.png", lambda p, f=fig: f.savefig(p, dpi=dpi)))
-    return paths
+    jobs = [(out / f"{prefix}{name}.png", fig) for name, fig in make_figures(result, which).items()]
+
+    def draw(share):
+        for path, fig in share:
+            atomic_write(path, lambda p, f=fig: f.savefig(p, dpi=dpi))
+
+    mine, theirs = jobs, []
+    pid = None
+    if workers >= 2 and len(jobs) >= 2 and hasattr(os, "fork") and threading.active_count() == 1:
+        mine, theirs = jobs[0::2], jobs[1::2]
+        try:
+            pid = os.fork()
+        except OSError:  # pragma: no cover - no process to spare: draw everything here
+            mine, theirs, pid = jobs, [], None
+        if pid == 0:  # the child: draw its share, leave without running this process's exit code
+            code = 1
+            try:
+                draw(theirs)
+                code = 0
+            finally:
+                os._exit(code)
+    draw(mine)
+    if pid is not None:
+        _, status = os.waitpid(pid, 0)
+        missing = [(p, f) for p, f in theirs if not p.is_file()]
+        if status != 0 or missing:  # the child failed: draw what it left (its files are whole or absent)
+            draw(missing)
+    return [p for p, _ in jobs]
 
 
 # ----------------------------------------------------------------------------------------------
