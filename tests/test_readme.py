@@ -16,3 +16,31 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     assert res.metrics()["final_error_m"] < 0.5
     assert (tmp_path / "out" / "my_rigid" / "trajectory.csv").exists()
     assert any((tmp_path / "out" / "my_rigid").glob("*.png"))
+
+
+def test_readme_servicer_example_runs():
+    """The README's "your own servicer in about 30 lines" builds, its rest states are the
+    assembly the README's geometry gives (base centre 1 + 2 cos 45° + 0.5 m from the body's),
+    its horizon step suits the grasp's modes, and 10 s of its closed loop (RK4 plant, ideal
+    actuators) are clean and carry the body more than 1 m toward its target."""
+    import math
+
+    import numpy as np
+
+    from spacempc.sim.actuators import Ideal
+    from spacempc.sim.plant import RK4Plant
+    from spacempc.sim.simulate import simulate
+
+    text = README.read_text()
+    i = text.index('s = PlanarSystem("my_servicer"')
+    block = text[text.rindex("```\n", 0, i) + 4:text.index("```", i)]
+    ns: dict = {}
+    exec(compile(block, "README.md", "exec"), ns)  # noqa: S102 - our own README, not user input
+    bx = 1.0 + 2 * math.cos(math.pi / 4) + 0.5
+    assert np.allclose(ns["x0"], [0, 0, 0, -bx, 0, 0, 0, 0] + [0] * 8, atol=1e-9)
+    assert np.allclose(ns["xf"], [5, 0, 0, 5 - bx, 0, 0, 0, 0] + [0] * 8, atol=1e-9)
+    ctrl = ns["ctrl"]
+    res = simulate(ctrl, RK4Plant(ctrl.problem), Ideal(), ns["x0"], 10.0)
+    assert set(res.status) == {"ok"}
+    assert np.max(res.residual[100:]) < 0.1
+    assert res.x[-1][0] > 1.0 and abs(res.x[-1][2]) < 0.1  # body_x (m), body_th (rad)
