@@ -253,8 +253,11 @@ def test_plots_and_save_figures(tmp_path):
 
 def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypatch):
     """``save_figures(workers=2)``: a forked child draws every other figure; the files are the
-    bytes that one process writes. A child that fails leaves its figures to this process."""
+    bytes that one process writes. A child that fails leaves its figures to this process. With
+    another thread running there is no fork (the suite may hold idle threads of earlier tests:
+    the fork path is tested with the count pinned, the guard with a thread of its own)."""
     import os
+    import threading
 
     import spacempc.io
     from spacempc import plotting
@@ -271,6 +274,16 @@ def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypat
         return pid
 
     monkeypatch.setattr(os, "fork", fork)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        alone = plotting.save_figures(r, tmp_path / "guarded", workers=2)
+    finally:
+        stop.set()
+        other.join()
+    assert forks == [] and [p.read_bytes() for p in alone] == [p.read_bytes() for p in one]
+    monkeypatch.setattr(plotting.threading, "active_count", lambda: 1)
     two = plotting.save_figures(r, tmp_path / "two", workers=2)
     assert len(forks) == 1  # the child drew its share
     assert [p.name for p in two] == [p.name for p in one]
