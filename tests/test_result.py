@@ -264,7 +264,8 @@ def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypat
 
     r = rigid_like()
     r.meta.update({"x_target": [10.0, 0.0], "deadband_N": 5.0, "scenario": "hand-made"})
-    one = plotting.save_figures(r, tmp_path / "one", workers=1)
+    FIGS = ["positions", "velocities", "residual"]  # three: the child draws one, this process two
+    one = plotting.save_figures(r, tmp_path / "one", which=FIGS, workers=1)
     forks, real_fork = [], os.fork
 
     def fork():
@@ -278,13 +279,13 @@ def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypat
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
     try:
-        alone = plotting.save_figures(r, tmp_path / "guarded", workers=2)
+        alone = plotting.save_figures(r, tmp_path / "guarded", which=FIGS, workers=2)
     finally:
         stop.set()
         other.join()
     assert forks == [] and [p.read_bytes() for p in alone] == [p.read_bytes() for p in one]
     monkeypatch.setattr(plotting.threading, "active_count", lambda: 1)
-    two = plotting.save_figures(r, tmp_path / "two", workers=2)
+    two = plotting.save_figures(r, tmp_path / "two", which=FIGS, workers=2)
     assert len(forks) == 1  # the child drew its share
     assert [p.name for p in two] == [p.name for p in one]
     assert [p.read_bytes() for p in two] == [p.read_bytes() for p in one]
@@ -296,7 +297,7 @@ def test_save_figures_in_two_processes_writes_the_same_bytes(tmp_path, monkeypat
         return real_write(path, data, **kw)
 
     monkeypatch.setattr(spacempc.io, "atomic_write", fails_in_the_child)
-    three = plotting.save_figures(r, tmp_path / "three", workers=2)
+    three = plotting.save_figures(r, tmp_path / "three", which=FIGS, workers=2)
     assert len(forks) == 2
     assert [p.read_bytes() for p in three] == [p.read_bytes() for p in one]
     assert sorted(q.name for q in (tmp_path / "three").iterdir()) == sorted(p.name for p in one)  # no leftovers
