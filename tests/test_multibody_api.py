@@ -199,6 +199,12 @@ def test_rest_state_unloads_every_spring():
         m.rest_state(fix={"nope": 1.0})
     with pytest.raises(ValueError, match="needs 13 coordinates"):
         m.rest_state(guess=[0.0, 1.0])
+    with pytest.raises(TypeError, match=r"fix\['s1b_x'\] must be a number"):
+        m.rest_state(fix={"s1b_x": "left"})
+    with pytest.raises(ValueError, match="tol_N must be a positive number"):
+        m.rest_state(tol_N=0.0)
+    with pytest.raises(ValueError, match="no parameter 'nope'"):
+        m.rest_state(params={"nope": 1.0})
 
 
 def test_rest_state_unloads_joint_springs():

@@ -349,7 +349,12 @@ class MultibodyModel:
             raise ValueError(f"rest_state: guess needs {nq} coordinates (or a {2 * nq}-state), got {q0.size}")
         q0 = q0[:nq].copy()
         for k, v in fix.items():
-            q0[names.index(k)] = float(v)
+            try:
+                q0[names.index(k)] = float(v)
+            except (TypeError, ValueError):
+                raise TypeError(f"rest_state: fix[{k!r}] must be a number (m or rad), got {v!r}") from None
+        if isinstance(tol_N, bool) or not isinstance(tol_N, (int, float)) or not tol_N > 0:
+            raise ValueError(f"rest_state: tol_N must be a positive number (N or N m), got {tol_N!r}")
         if not np.all(np.isfinite(q0)):
             raise ValueError("rest_state: guess and fix must be finite")
         p = self.ocp.param_defaults
@@ -357,7 +362,10 @@ class MultibodyModel:
         for k, v in (params or {}).items():
             if k not in pnames:
                 raise ValueError(f"rest_state: params names no parameter {k!r}")
-            p[pnames.index(k)] = float(v)
+            try:
+                p[pnames.index(k)] = float(v)
+            except (TypeError, ValueError):
+                raise TypeError(f"rest_state: params[{k!r}] must be a number, got {v!r}") from None
         V = self.potential if self.potential is not None else self.energy.subs({qd: 0 for qd in self.qd})
         grad = [sp.diff(V, q) for q in self.q]
         free = [i for i in range(nq) if names[i] not in fix]
