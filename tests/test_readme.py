@@ -44,3 +44,27 @@ def test_readme_servicer_example_runs():
     assert set(res.status) == {"ok"}
     assert np.max(res.residual[100:]) < 0.1
     assert res.x[-1][0] > 1.0 and abs(res.x[-1][2]) < 0.1  # body_x (m), body_th (rad)
+
+
+def test_readme_first_multibody_snippet_reaches_its_target():
+    """The README's first ``PlanarSystem`` snippet (one servicer, a 1-link arm, six thrusters, a
+    keep-out barrier for the arm's tip) is a working controller: 30 s of its closed loop (RK4
+    plant, ideal actuators) from x = 0 are clean and end within 0.1 m and 0.05 rad of the base's
+    target (1 m, 0.5 m, 0.2 rad)."""
+    import numpy as np
+
+    import spacempc as smp
+    from spacempc.sim.actuators import Ideal
+    from spacempc.sim.plant import RK4Plant
+    from spacempc.sim.simulate import simulate
+
+    text = README.read_text()
+    i = text.index('s = PlanarSystem("serv", orbit=True')
+    block = text[text.rindex("```\n", 0, i) + 4:text.index("```", i)]
+    ns: dict = {"smp": smp}
+    exec(compile(block, "README.md", "exec"), ns)  # noqa: S102 - our own README, not user input
+    ctrl = ns["ctrl"]
+    res = simulate(ctrl, RK4Plant(ctrl.problem), Ideal(), np.zeros(8), 30.0)
+    assert set(res.status) == {"ok"}
+    x = res.x[-1]
+    assert np.hypot(x[0] - 1.0, x[1] - 0.5) < 0.1 and abs(x[2] - 0.2) < 0.05
