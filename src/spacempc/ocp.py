@@ -299,6 +299,14 @@ class OCP:
         multiplier ``mu``, exactly like the input boxes (:meth:`bound_input`), and
         ``-dummy_weight * v`` added to the stage cost.
 
+        For constraints on positions (distances, keep-outs, joint angles: relative degree 2,
+        no input acts on them directly) prefer :meth:`barrier`: where such a constraint turns
+        active late in the horizon its slack has nothing to act on, the optimality system
+        turns singular and the continuation can lose the solution. It did so twice here, in
+        planar_cooperative's keep-out and in the README's servicer snippet (between 10 and 20 s
+        of a closed loop that the barrier form holds; docs/decisions.md, "General
+        inequalities").
+
         Parameters
         ----------
         expr : sympy relational or expression
