@@ -239,6 +239,15 @@ def test_figures_and_animation_from_a_saved_planar_result(tmp_path):
 
     with Image.open(gif) as im:
         assert im.n_frames >= 3
+        # every frame is drawn on the kept background: the title (the time) stands above the
+        # axes and changes from frame to frame, the outlines move
+        bands = []
+        for k in (0, im.n_frames - 1):
+            im.seek(k)
+            a = np.asarray(im.convert("L"), dtype=float)
+            bands.append(a[: a.shape[0] // 12])
+            assert (bands[-1] < 128).any()
+        assert (bands[0] != bands[1]).any()
     with pytest.raises(ValueError, match="planar"):
         plotting_planar.plot_path(Result(t=[0.0], x=[[0.0, 0.0]], u_mpc=[[0.0]], u=[[0.0]], u_profile=[[0.0]],
                                          residual=[0.0], iterations=[1], update_time_s=[0.0],

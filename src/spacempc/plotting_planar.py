@@ -190,12 +190,16 @@ def animate(result, path, *, fps: int = 10, speedup: float | None = None, dpi: i
     default: at least 5 x, and a GIF of at most about 15 s), with the path so far; returns the
     path.
 
+    The axes, grid, labels and target are drawn once; each frame restores that background and
+    draws only what moves (the outlines, the path so far, the title's time): a full redraw of
+    every frame spent nearly all its time on the unchanged ticks and labels.
+
     Raises
     ------
     ValueError
         For a non-planar result or non-positive ``fps`` / ``speedup``.
     """
-    from matplotlib.animation import PillowWriter
+    from PIL import Image
 
     tt, xx = result.x_with_final()
     if speedup is None:
@@ -211,7 +215,7 @@ def animate(result, path, *, fps: int = 10, speedup: float | None = None, dpi: i
     lo, hi = allpts.min(axis=0) - 1.0, allpts.max(axis=0) + 1.0
     fig = Figure(figsize=(6.4, 6.4 * (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-9) + 0.6), dpi=dpi,
                  layout="constrained")
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.subplots()
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -222,17 +226,29 @@ def animate(result, path, *, fps: int = 10, speedup: float | None = None, dpi: i
     xt = result.meta.get("x_target")
     if xt is not None and xt[0] is not None:
         ax.plot([xt[0]], [xt[1]], "k+", ms=12)
+    title = ax.set_title(_title(result, f"t = {tt[frames[-1]]:6.1f} s"))
+    canvas.draw()  # the layout, with room for the title, once
+    fig.set_layout_engine("none")  # then kept: every frame has the same axes
+    where = title.get_position()
+    title.set_visible(False)
+    canvas.draw()  # the background (a hidden title is moved off the axes by the draw: put back)
+    background = canvas.copy_from_bbox(fig.bbox)
+    title.set_visible(True)
+    title.set_position(where)
+    size = canvas.get_width_height()
+    images = []
+    for k in frames:
+        canvas.restore_region(background)
+        moving = _draw(ax, shapes, k, alpha=1.0, lw=1.5)
+        moving += ax.plot(xx[: k + 1, 0], xx[: k + 1, 1], color="C0", lw=0.8)
+        title.set_text(_title(result, f"t = {tt[k]:6.1f} s"))
+        for a in [*moving, title]:
+            ax.draw_artist(a)
+        images.append(Image.frombuffer("RGBA", size, bytes(canvas.buffer_rgba()), "raw", "RGBA", 0, 1))
+        for a in moving:
+            a.remove()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    writer = PillowWriter(fps=int(fps))
-    with writer.saving(fig, str(out), dpi):
-        trail = None
-        for k in frames:
-            for a in list(ax.lines)[1:] if xt is not None else list(ax.lines):
-                a.remove()
-            _draw(ax, shapes, k, alpha=1.0, lw=1.5)
-            trail = ax.plot(xx[: k + 1, 0], xx[: k + 1, 1], color="C0", lw=0.8)
-            ax.set_title(_title(result, f"t = {tt[k]:6.1f} s"))
-            writer.grab_frame()
-        del trail
+    images[0].save(out, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / int(fps)),
+                   loop=0)
     return out
