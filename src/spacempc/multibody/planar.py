@@ -366,12 +366,22 @@ class MultibodyModel:
                 p[pnames.index(k)] = float(v)
             except (TypeError, ValueError):
                 raise TypeError(f"rest_state: params[{k!r}] must be a number, got {v!r}") from None
+        import symengine as se
+
         V = self.potential if self.potential is not None else self.energy.subs({qd: 0 for qd in self.qd})
-        grad = [sp.diff(V, q) for q in self.q]
+        # SymEngine, as the kernels' derivation: its diff and Lambdify take ~0.1 s where SymPy's
+        # diff and lambdify took ~2.4 s on the 13-coordinate two-servicer system
+        qs, ps, Vs = [se.sympify(q) for q in self.q], [se.sympify(v) for v in self.ocp.p], se.sympify(V)
+        grad = [Vs.diff(q) for q in qs]
         free = [i for i in range(nq) if names[i] not in fix]
-        hess = [[sp.diff(grad[i], self.q[j]) for j in free] for i in free]
-        args = [list(self.q), list(self.ocp.p)]
-        fV, fg, fH = (sp.lambdify(args, e, "numpy", cse=True) for e in (V, grad, hess))
+        hess = [grad[i].diff(qs[j]) for i in free for j in free]
+        fV, fg_, fH_ = (se.Lambdify(qs + ps, e, cse=True) for e in ([Vs], grad, hess or [se.Integer(0)]))
+
+        def at(q):
+            return np.concatenate([q, p])
+
+        def fg(q):
+            return np.asarray(fg_(at(q)), dtype=float).ravel()
 
         def full(z):
             q = q0.copy()
@@ -379,14 +389,15 @@ class MultibodyModel:
             return q
 
         if free:
-            sol = minimize(lambda z: float(fV(full(z), p)),
-                           q0[free], jac=lambda z: np.asarray(fg(full(z), p), dtype=float)[free],
-                           hess=lambda z: np.asarray(fH(full(z), p), dtype=float).reshape(len(free), len(free)),
+            n = len(free)
+            sol = minimize(lambda z: float(np.asarray(fV(at(full(z)))).ravel()[0]), q0[free],
+                           jac=lambda z: fg(full(z))[free],
+                           hess=lambda z: np.asarray(fH_(at(full(z))), dtype=float).reshape(n, n),
                            method="trust-exact", options={"gtol": 1e-12, "maxiter": 500})
             q = full(sol.x)
         else:
             q = q0
-        g = np.asarray(fg(q, p), dtype=float)
+        g = fg(q)
         worst = int(np.argmax(np.abs(g)))
         if not np.all(np.isfinite(g)) or abs(g[worst]) > tol_N:
             raise ValueError(f"rest_state: no unloaded configuration found near the guess with {sorted(fix)} "
