@@ -6,6 +6,13 @@ from pathlib import Path
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
+def _block(marker: str) -> str:
+    """The README code block that contains ``marker``."""
+    text = README.read_text()
+    i = text.index(marker)
+    return text[text.rindex("```\n", 0, i) + 4:text.index("```", i)]
+
+
 def test_readme_python_example_runs(tmp_path, monkeypatch):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     assert blocks, "the README has a Python example"
@@ -31,9 +38,7 @@ def test_readme_servicer_example_runs():
     from spacempc.sim.plant import RK4Plant
     from spacempc.sim.simulate import simulate
 
-    text = README.read_text()
-    i = text.index('s = PlanarSystem("my_servicer"')
-    block = text[text.rindex("```\n", 0, i) + 4:text.index("```", i)]
+    block = _block('s = PlanarSystem("my_servicer"')
     ns: dict = {}
     exec(compile(block, "README.md", "exec"), ns)  # noqa: S102 - our own README, not user input
     bx = 1.0 + 2 * math.cos(math.pi / 4) + 0.5
@@ -58,9 +63,7 @@ def test_readme_first_multibody_snippet_reaches_its_target():
     from spacempc.sim.plant import RK4Plant
     from spacempc.sim.simulate import simulate
 
-    text = README.read_text()
-    i = text.index('s = PlanarSystem("serv", orbit=True')
-    block = text[text.rindex("```\n", 0, i) + 4:text.index("```", i)]
+    block = _block('s = PlanarSystem("serv", orbit=True')
     ns: dict = {"smp": smp}
     exec(compile(block, "README.md", "exec"), ns)  # noqa: S102 - our own README, not user input
     ctrl = ns["ctrl"]

@@ -281,10 +281,9 @@ def save_figures(result, out_dir, prefix: str = "", which: Sequence[str] | None 
                 os._exit(code)
     draw(mine)
     if pid is not None:
-        _, status = os.waitpid(pid, 0)
-        missing = [(p, f) for p, f in theirs if not p.is_file()]
-        if status != 0 or missing:  # the child failed: draw what it left (its files are whole or absent)
-            draw(missing)
+        os.waitpid(pid, 0)
+        # what a failed child left (its files are whole or absent)
+        draw([(p, f) for p, f in theirs if not p.is_file()])
     return [p for p, _ in jobs]
 
 

@@ -267,8 +267,8 @@ class MultibodyModel:
     energy: sp.Expr
     momentum: tuple
     mass_centres: dict
+    potential: sp.Expr = field(repr=False)
     _frames: dict = field(default_factory=dict, repr=False)
-    potential: sp.Expr | None = field(default=None, repr=False)
 
     def position(self, body: str, at_m=(0.0, 0.0)) -> sp.Matrix:
         """``(X, Y)`` (m, in ``N``) of the point ``at_m`` (body frame, m) of ``body`` (its name),
@@ -368,14 +368,11 @@ class MultibodyModel:
                 raise TypeError(f"rest_state: params[{k!r}] must be a number, got {v!r}") from None
         import symengine as se
 
-        V = self.potential if self.potential is not None else self.energy.subs({qd: 0 for qd in self.qd})
         # SymEngine, as the kernels' derivation: its diff and Lambdify take ~0.1 s where SymPy's
         # diff and lambdify took ~2.4 s on the 13-coordinate two-servicer system
-        qs, ps, Vs = [se.sympify(q) for q in self.q], [se.sympify(v) for v in self.ocp.p], se.sympify(V)
-        grad = [Vs.diff(q) for q in qs]
-        free = [i for i in range(nq) if names[i] not in fix]
-        hess = [grad[i].diff(qs[j]) for i in free for j in free]
-        fV, fg_, fH_ = (se.Lambdify(qs + ps, e, cse=True) for e in ([Vs], grad, hess or [se.Integer(0)]))
+        qs, ps, V = [se.sympify(q) for q in self.q], [se.sympify(v) for v in self.ocp.p], se.sympify(self.potential)
+        grad = [V.diff(q) for q in qs]
+        fg_ = se.Lambdify(qs + ps, grad, cse=True)
 
         def at(q):
             return np.concatenate([q, p])
@@ -388,15 +385,17 @@ class MultibodyModel:
             q[free] = z
             return q
 
+        free = [i for i in range(nq) if names[i] not in fix]
+        q = q0
         if free:
             n = len(free)
+            fV = se.Lambdify(qs + ps, [V], cse=True)
+            fH = se.Lambdify(qs + ps, [grad[i].diff(qs[j]) for i in free for j in free], cse=True)
             sol = minimize(lambda z: float(np.asarray(fV(at(full(z)))).ravel()[0]), q0[free],
                            jac=lambda z: fg(full(z))[free],
-                           hess=lambda z: np.asarray(fH_(at(full(z))), dtype=float).reshape(n, n),
+                           hess=lambda z: np.asarray(fH(at(full(z))), dtype=float).reshape(n, n),
                            method="trust-exact", options={"gtol": 1e-12, "maxiter": 500})
             q = full(sol.x)
-        else:
-            q = q0
         g = fg(q)
         worst = int(np.argmax(np.abs(g)))
         if not np.all(np.isfinite(g)) or abs(g[worst]) > tol_N:
@@ -814,4 +813,4 @@ class PlanarSystem:
         ocp.validate()
         frames = {b.name: (origins[b.name], phis[b.name]) for b in self.bodies}
         ocp.multibody = self  # the system it came from: what plant.kind = "mujoco" builds
-        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, frames, potential=V)
+        return MultibodyModel(ocp, q, qd, us, vs, H, Cv, Qv, T + V, (px_, py_, Lz), rc_all, V, frames)
